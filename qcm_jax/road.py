@@ -1,0 +1,231 @@
+"""Random road profiles by harmonic superposition (eq. 15) and the ISO 8608 classes.
+
+Eq. 15 (Agostinacchio et al. 2013) writes a road as a sum of cosines at the spatial frequencies
+n_i = i·Δn, Δn = 1/L, with amplitudes
+
+    A_i = √Δn · 2^K · 10⁻³ · n0 / n_i                                   (m)
+
+and independent phases φ_i uniform on [0, 2π). The sum is written from i = 0, whose term
+divides by zero (n_0 = 0); we start at i = 1, which is also what gives the road zero mean.
+
+The implied one-sided displacement PSD is G_d(n) = A_i²/(2Δn) = 2^(2K−1)·10⁻⁶ (n0/n)² m³, so
+G_d(n0) = 2^(2K−1)·10⁻⁶ m³. ISO 8608's class A has G_d(n0) ≤ 32·10⁻⁶ m³ and every later letter
+is 4× rougher, so K = 3 is the A/B boundary and a class's geometric mean is K = 2.5 + index.
+The paper calls K = 2 "A–B", yet its numbers come from eq. 15 with K = 2 (G_d(n0) = 8·10⁻⁶, the
+middle of class A). We keep both: ``k`` reproduces the paper, ``iso_class`` uses the standard.
+
+Sampling. The road is periodic with period L. On the uniform grid x_m = m·L/M the cosine sum
+*is* an inverse real DFT, so one ``irfft`` per road seed synthesizes it exactly. The vehicle at
+speed v samples the road every v·dt metres; we make that the grid by rounding the road to a
+whole number of samples, M = round(L / (v·dt)), i.e. the road actually used has length
+L' = M·v·dt (|L' − L| ≤ v·dt/2: 1.5 cm for the paper's case) and Δn = 1/L'. The time series has
+M + 1 samples t_k = k·dt, k = 0 … M, covering the road from x = 0 to x = L' (the paper's
+``t = 0:dt:L/v``; 8,334 samples for L = 250 m, v = 30 m/s, dt = 1 ms).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "RoadSpec",
+    "ISO_CLASSES",
+    "iso_class_psd",
+    "k_from_psd",
+    "psd_at_n0",
+    "road_k",
+    "harmonic_count",
+    "road_grid",
+    "road_phases",
+    "harmonic_amplitudes",
+    "synthesize",
+    "direct_sum",
+    "road_samples",
+    "validate_road",
+    "ROAD_STREAM",
+]
+
+ISO_CLASSES = "ABCDEFGH"
+
+# All road phases derive from this stream: jax.random.fold_in(PRNGKey(ROAD_STREAM), seed).
+ROAD_STREAM = 8608
+
+
+class RoadSpec(NamedTuple):
+    """What makes a road: its roughness and its harmonics (paper §2.4, Table 4).
+
+    Attributes:
+        k: the eq. 15 class constant K (the paper uses 2 and 3). May be fractional.
+        iso_class: an ISO 8608 letter A–H; when given it overrides ``k`` with the class's
+            geometric-mean roughness (see :func:`road_k`). ``None`` uses ``k``.
+        length: nominal road length L in m (the road is rounded to whole samples).
+        n_max: highest spatial frequency in cycles/m.
+        n0: reference spatial frequency in cycles/m (ISO 8608: 0.1).
+    """
+
+    k: float = 2.0
+    iso_class: str | None = None
+    length: float = 250.0
+    n_max: float = 4.0
+    n0: float = 0.1
+
+
+def iso_class_psd(letter: str) -> tuple[float, float, float]:
+    """ISO 8608 G_d(n0) in m³ for a class: (lower limit, geometric mean, upper limit).
+
+    Class A's lower limit is open in the standard; we report half its mean, the rule the other
+    classes follow.
+    """
+    letter = str(letter).upper()
+    if len(letter) != 1 or letter not in ISO_CLASSES:
+        raise ValueError(f"iso_class = {letter!r}: expected one letter of A–H")
+    mean = 16e-6 * 4.0 ** ISO_CLASSES.index(letter)
+    return mean / 2.0, mean, mean * 2.0
+
+
+def psd_at_n0(k) -> float:
+    """G_d(n0) = 2^(2K−1)·10⁻⁶ m³ of an eq. 15 road with constant K."""
+    return 2.0 ** (2.0 * np.asarray(k) - 1.0) * 1e-6
+
+
+def k_from_psd(gd_n0) -> float:
+    """Inverse of :func:`psd_at_n0`: the K whose road has G_d(n0) = ``gd_n0`` m³."""
+    return (np.log2(np.asarray(gd_n0) / 1e-6) + 1.0) / 2.0
+
+
+def road_k(spec: RoadSpec) -> float:
+    """The K actually used: ``spec.k``, or the geometric mean of ``spec.iso_class``."""
+    if spec.iso_class:
+        return float(k_from_psd(iso_class_psd(spec.iso_class)[1]))
+    return float(spec.k)
+
+
+def harmonic_count(spec: RoadSpec) -> int:
+    """N = n_max / Δn harmonics, i = 1 … N (fixed by the nominal length)."""
+    return int(math.floor(spec.n_max * spec.length + 1e-9))
+
+
+def road_grid(spec: RoadSpec, speed: float, dt: float) -> tuple[int, float]:
+    """(M, L'): samples per road period at this speed and the road length actually used (m)."""
+    samples = max(int(round(spec.length / (speed * dt))), 1)
+    return samples, samples * speed * dt
+
+
+def road_phases(key: jax.Array, seeds, n_harmonics: int) -> jax.Array:
+    """Phases φ_i ~ U[0, 2π) for each road seed, shape ``(n_seeds, n_harmonics)``, float32.
+
+    Every seed has its own key, ``fold_in(key, seed)``, so a road never depends on which other
+    seeds are in the batch. The phases are always drawn in float32 so that float32 and float64
+    simulations drive over the same road.
+    """
+    seeds = jnp.asarray(seeds, dtype=jnp.uint32).reshape(-1)
+
+    def one(seed):
+        u = jax.random.uniform(jax.random.fold_in(key, seed), (n_harmonics,), jnp.float32)
+        return (2.0 * np.pi) * u
+
+    return jax.vmap(one)(seeds)
+
+
+def harmonic_amplitudes(spec: RoadSpec, road_length: float, dtype=jnp.float32) -> jax.Array:
+    """A_i of eq. 15 for i = 1 … N on a road of length ``road_length`` (m). Shape ``(N,)``."""
+    n_harm = harmonic_count(spec)
+    dn = 1.0 / road_length
+    i = np.arange(1, n_harm + 1, dtype=np.float64)
+    amp = math.sqrt(dn) * 2.0 ** road_k(spec) * 1e-3 * spec.n0 / (i * dn)
+    return jnp.asarray(amp, dtype=dtype)
+
+
+def synthesize(amplitudes: jax.Array, phases: jax.Array, n_samples: int) -> jax.Array:
+    """The cosine sum on the grid x_m = m·L/M by one inverse real FFT.
+
+    h_m = Σ_i A_i cos(2π i m / M + φ_i), i = 1 … N, m = 0 … M−1, needs M > 2N.
+
+    Args:
+        amplitudes: ``(N,)`` A_i in m.
+        phases: ``(..., N)`` φ_i in rad.
+        n_samples: M.
+
+    Returns:
+        ``(..., M)`` heights in m, in the dtype of ``amplitudes``.
+    """
+    n_harm = amplitudes.shape[-1]
+    if n_samples <= 2 * n_harm:
+        raise ValueError(f"synthesize: {n_samples} samples cannot hold {n_harm} harmonics")
+    real = jnp.asarray(amplitudes).dtype
+    phases = phases.astype(real)
+    # irfft(X)[m] = (1/M)[X_0 + 2 Σ Re(X_i e^{2πi·im/M}) + …]: X_i = (M/2)·A_i·e^{iφ_i}.
+    coeffs = (0.5 * n_samples) * amplitudes * jnp.exp(1j * phases)
+    spectrum = jnp.zeros(phases.shape[:-1] + (n_samples // 2 + 1,), coeffs.dtype)
+    spectrum = spectrum.at[..., 1 : n_harm + 1].set(coeffs)
+    return jnp.fft.irfft(spectrum, n=n_samples, axis=-1).astype(real)
+
+
+def direct_sum(amplitudes, phases, x, road_length: float):
+    """Eq. 15 evaluated term by term at positions ``x`` (m), numpy float64: the reference."""
+    amplitudes = np.asarray(amplitudes, np.float64)
+    phases = np.asarray(phases, np.float64)
+    n = np.arange(1, amplitudes.shape[-1] + 1) / road_length
+    arg = 2 * np.pi * np.asarray(x, np.float64)[..., :, None] * n + phases[..., None, :]
+    return (amplitudes * np.cos(arg)).sum(-1)
+
+
+def road_samples(
+    spec: RoadSpec,
+    seeds,
+    speed: float,
+    dt: float,
+    *,
+    dtype=jnp.float32,
+    key: jax.Array | None = None,
+) -> jax.Array:
+    """Road heights under the tyre at t_k = k·dt, k = 0 … M, for each seed.
+
+    Args:
+        spec: the road.
+        seeds: ``(n_seeds,)`` non-negative integers.
+        speed: v in m/s. dt: time step in s.
+        dtype: float32 or float64.
+        key: the road stream key; default ``PRNGKey(ROAD_STREAM)``.
+
+    Returns:
+        ``(n_seeds, M + 1)`` heights h in m; the last sample closes the period (equals the first).
+    """
+    if key is None:
+        key = jax.random.PRNGKey(ROAD_STREAM)
+    n_samples, length = road_grid(spec, speed, dt)
+    amps = harmonic_amplitudes(spec, length, dtype)
+    phases = road_phases(key, seeds, amps.shape[0])
+    h = synthesize(amps, phases, n_samples)
+    return jnp.concatenate([h, h[..., :1]], axis=-1)
+
+
+def validate_road(spec: RoadSpec, speed: float, dt: float) -> None:
+    """Raise ``ValueError`` naming the parameter when a road cannot be sampled as asked."""
+    for name, value in (("length", spec.length), ("n_max", spec.n_max), ("n0", spec.n0),
+                        ("speed", speed), ("dt", dt)):
+        v = float(value)
+        if not math.isfinite(v) or v <= 0:
+            raise ValueError(f"{name} = {value:g}: must be a finite number > 0")
+    if spec.iso_class:
+        iso_class_psd(spec.iso_class)
+    elif not math.isfinite(float(spec.k)):
+        raise ValueError(f"road_k = {spec.k}: must be a finite number")
+    if harmonic_count(spec) < 1:
+        raise ValueError(
+            f"length = {spec.length:g} m: with n_max = {spec.n_max:g} cycles/m the road has no "
+            f"harmonic; the length must be at least 1/n_max = {1 / spec.n_max:g} m"
+        )
+    # Each harmonic must sit below the sampling Nyquist frequency: n_max·v < 1/(2·dt).
+    dt_max = 1.0 / (2.0 * spec.n_max * speed)
+    n_samples, _ = road_grid(spec, speed, dt)
+    if n_samples <= 2 * harmonic_count(spec):
+        raise ValueError(
+            f"dt = {dt:g} s: too coarse for the road's highest temporal frequency "
+            f"n_max·v = {spec.n_max * speed:g} Hz; use dt < {dt_max:.6g} s"
+        )

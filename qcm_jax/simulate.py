@@ -1,0 +1,428 @@
+"""The batched time-domain simulator: one ``lax.scan`` over time for every simulation at once.
+
+A batch is a grid of road seeds × designs at one speed. Every design driven over a road shares
+that road's samples; the state of each simulation is its own. The scan carries the state and
+running sums (Σy², max|F_dyn|, lift-off count), so RMS values need no stored trajectory and the
+memory is O(batch), independent of the number of steps.
+
+Layout (the performance-critical choice): the state is a Python list of n arrays, one per state
+component, each shaped ``(n_roads, n_designs)``; the recurrence is written out component by
+component at trace time, so XLA sees plain fused elementwise arithmetic rather than a batched
+4×4 matrix product. Structurally zero output coefficients are skipped.
+
+The FOH recurrence x_{k+1} = A_d x_k + B_0 u_k + B_1 u_{k+1} (see :mod:`qcm_jax.discretize`)
+is run in the shifted state ξ_k = x_k − B_1 u_k, for which ξ_{k+1} = A_d ξ_k + (A_d B_1 + B_0) u_k
+and y_k = C ξ_k + (C B_1 + D) u_k: one input sample per step, the same arithmetic.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from qcm_jax import road as road_lib
+from qcm_jax import weighting
+from qcm_jax.discretize import HOLDS, discretize
+from qcm_jax.vehicle import (
+    Vehicle,
+    mode_frequencies_hz,
+    state_space,
+    validate_design,
+    validate_vehicle,
+)
+
+__all__ = [
+    "Scenario",
+    "Metrics",
+    "STATUS_OK",
+    "STATUS_NONFINITE",
+    "plant",
+    "simulate",
+    "trajectories",
+    "validate_scenario",
+    "n_steps",
+    "check_dtype",
+]
+
+STATUS_OK = 0
+STATUS_NONFINITE = 1
+TRANSIENTS = ("include", "discard")
+COMFORTS = ("unweighted", "weighted")
+METHODS = ("time", "spectral")
+DEFAULT_MAX_BATCH = 1 << 16
+
+
+class Scenario(NamedTuple):
+    """Everything but the design and the road seed that fixes a simulation's result.
+
+    Attributes:
+        vehicle: fixed quarter-car parameters (Table 4).
+        road: road roughness and harmonics (eq. 15).
+        speed: v in m/s.
+        dt: time step in s.
+        hold: ``"foh"`` (road linear between samples, as ``lsim``) or ``"zoh"``.
+        transient: ``"include"`` (statistics from t = 0, the car starting at rest as in the
+            paper) or ``"discard"`` (statistics only after ``settle_time``).
+        settle_time: s, discarded when ``transient == "discard"``.
+        comfort: ``"unweighted"`` RMS z̈_s (the paper) or ``"weighted"`` by ISO 2631-1 W_k.
+    """
+
+    vehicle: Vehicle = Vehicle()
+    road: road_lib.RoadSpec = road_lib.RoadSpec()
+    speed: float = 30.0
+    dt: float = 1e-3
+    hold: str = "foh"
+    transient: str = "include"
+    settle_time: float = 2.0
+    comfort: str = "unweighted"
+
+
+class Metrics(NamedTuple):
+    """Per-simulation results; every field has shape ``(n_seeds, n_designs)``.
+
+    Attributes:
+        acc_rms: RMS sprung-mass acceleration z̈_s, m/s² (W_k-weighted when comfort = weighted).
+        fdyn_rms: RMS dynamic tyre force F_dyn, N.
+        travel_rms: RMS suspension travel z_s − z_p, m.
+        fdyn_max: max |F_dyn| over the window, N (NaN from the spectral method).
+        liftoff_fraction: fraction of samples with F_stat + F_dyn < 0 (NaN from spectral).
+        status: ``STATUS_OK`` or ``STATUS_NONFINITE`` (a NaN/inf appeared in the simulation).
+    """
+
+    acc_rms: jax.Array
+    fdyn_rms: jax.Array
+    travel_rms: jax.Array
+    fdyn_max: jax.Array
+    liftoff_fraction: jax.Array
+    status: jax.Array
+
+
+def plant(vehicle: Vehicle, k_s, b_s, comfort: str = "unweighted", *, xp=jnp):
+    """Continuous (A, B, C, D) of the simulated system, outputs [z̈_s, F_dyn, travel].
+
+    With ``comfort="weighted"`` the ISO 2631-1 W_k filter (8 states, :mod:`qcm_jax.weighting`)
+    is appended in series with the acceleration output, and the acceleration output is
+    replaced by the weighted one: the combined 12-state system is still discretized exactly,
+    so the weighting suffers no frequency warping.
+    """
+    A, B, C, D = state_space(vehicle, k_s, b_s, xp=xp)
+    if comfort == "unweighted":
+        return A, B, C, D
+    wk = weighting.wk_state_space()
+    aw, bw, cw = (xp.asarray(m, dtype=A.dtype) for m in (wk.A, wk.B, wk.C))
+    batch = A.shape[:-2]
+    n, nw = A.shape[-1], aw.shape[0]
+    c_acc = C[..., 0:1, :]  # z̈_s = c_acc x (no feedthrough from h)
+    top = xp.concatenate([A, xp.zeros(batch + (n, nw), A.dtype)], -1)
+    bottom = xp.concatenate([bw @ c_acc, xp.broadcast_to(aw, batch + (nw, nw))], -1)
+    A2 = xp.concatenate([top, bottom], -2)
+    B2 = xp.concatenate([B, xp.zeros(batch + (nw, 1), A.dtype)], -2)
+    acc_w = xp.concatenate(
+        [xp.zeros(batch + (1, n), A.dtype), xp.broadcast_to(cw, batch + (1, nw))], -1
+    )
+    C2 = xp.concatenate([acc_w, xp.concatenate([C[..., 1:, :], xp.zeros(batch + (2, nw), A.dtype)], -1)], -2)
+    return A2, B2, C2, D
+
+
+def n_steps(scenario: Scenario) -> int:
+    """Number of time samples T = M + 1 of one simulation (8,334 for the paper's case)."""
+    return road_lib.road_grid(scenario.road, scenario.speed, scenario.dt)[0] + 1
+
+
+def check_dtype(dtype) -> np.dtype:
+    """float32 or float64 (which needs ``jax_enable_x64``); anything else is an error."""
+    dt = np.dtype(dtype)
+    if dt not in (np.float32, np.float64):
+        raise ValueError(f"dtype = {dt}: expected float32 or float64")
+    if dt == np.float64 and not jax.config.jax_enable_x64:
+        raise ValueError(
+            "dtype = float64: needs 64-bit JAX; call jax.config.update('jax_enable_x64', True) "
+            "first (the CLI's --x64 does this)"
+        )
+    return dt
+
+
+def validate_scenario(scenario: Scenario, k_s=None) -> None:
+    """Raise ``ValueError`` naming the parameter for anything that cannot be simulated."""
+    validate_vehicle(scenario.vehicle)
+    road_lib.validate_road(scenario.road, scenario.speed, scenario.dt)
+    if scenario.hold not in HOLDS:
+        raise ValueError(f"hold = {scenario.hold!r}: expected one of {', '.join(HOLDS)}")
+    if scenario.transient not in TRANSIENTS:
+        raise ValueError(f"transient = {scenario.transient!r}: expected include or discard")
+    if scenario.comfort not in COMFORTS:
+        raise ValueError(f"comfort = {scenario.comfort!r}: expected unweighted or weighted")
+    if scenario.transient == "discard":
+        settle = float(scenario.settle_time)
+        if not math.isfinite(settle) or settle < 0 or settle > 3600:
+            raise ValueError(
+                f"settle_time = {scenario.settle_time:g} s: must be a number in [0, 3600]"
+            )
+    if k_s is not None:
+        # The sampled outputs must resolve the fastest mode (wheel hop) below Nyquist.
+        f_max = float(np.max(mode_frequencies_hz(scenario.vehicle, np.asarray(k_s, float))))
+        if scenario.dt >= 1.0 / (2.0 * f_max):
+            raise ValueError(
+                f"dt = {scenario.dt:g} s: too coarse for the vehicle's fastest mode "
+                f"({f_max:.3g} Hz, wheel hop); use dt < {1 / (2 * f_max):.4g} s"
+            )
+
+
+class _Coefficients(NamedTuple):
+    """Per-design recurrence coefficients, each ``(n_designs,)``, nested lists by index."""
+
+    a: list  # a[i][j]: A_d
+    g: list  # g[i]: A_d B_1 + B_0
+    b1: list  # b1[i]: B_1 (to start from x_0 = 0: ξ_0 = −B_1 u_0)
+    c: list  # c[m][j]: C, None where structurally zero
+    du: list  # du[m]: C B_1 + D
+
+
+def _coefficients(scenario: Scenario, k_s, b_s, dtype) -> _Coefficients:
+    A, B, C, D = plant(scenario.vehicle, k_s, b_s, scenario.comfort)
+    A = A.astype(dtype)
+    disc = discretize(A, B.astype(dtype), scenario.dt, scenario.hold)
+    g = (disc.a @ disc.b1 + disc.b0)[..., 0]
+    b1 = disc.b1[..., 0]
+    C = C.astype(dtype)
+    du = (C @ disc.b1)[..., 0] + D[..., 0].astype(dtype)
+    # The structure of C does not depend on the design: read it from a probe design.
+    _, _, c_probe, _ = plant(scenario.vehicle, np.ones(1), np.ones(1), scenario.comfort, xp=np)
+    nonzero = c_probe[0] != 0
+    n = A.shape[-1]
+    return _Coefficients(
+        a=[[disc.a[:, i, j] for j in range(n)] for i in range(n)],
+        g=[g[:, i] for i in range(n)],
+        b1=[b1[:, i] for i in range(n)],
+        c=[[C[:, m, j] if nonzero[m, j] else None for j in range(n)] for m in range(C.shape[1])],
+        du=[du[:, m] for m in range(C.shape[1])],
+    )
+
+
+def _outputs(coef: _Coefficients, xi, u):
+    ys = []
+    for c_row, du in zip(coef.c, coef.du):
+        y = du * u
+        for c, x in zip(c_row, xi):
+            if c is not None:
+                y = y + c * x
+        ys.append(y)
+    return ys
+
+
+def _advance(coef: _Coefficients, xi, u):
+    new = []
+    for a_row, g in zip(coef.a, coef.g):
+        x = g * u
+        for a, xj in zip(a_row, xi):
+            x = x + a * xj
+        new.append(x)
+    return new
+
+
+@partial(jax.jit, static_argnames=("scenario", "n_settle", "dtype", "unroll"))
+def _run_batch(k_s, b_s, roads, *, scenario, n_settle, dtype, unroll):
+    """Metrics for ``roads (n_roads, T)`` × designs ``(n_designs,)``; fields ``(R, D)``."""
+    coef = _coefficients(scenario, k_s, b_s, dtype)
+    roads = roads.astype(dtype)
+    n_roads, n_t = roads.shape
+    shape = (n_roads, k_s.shape[0])
+    u_t = roads.T[:, :, None]  # (T, R, 1): one sample per road, shared by all designs
+    xi0 = [-b * u_t[0] + jnp.zeros(shape, dtype) for b in coef.b1]
+    f_static = jnp.asarray(scenario.vehicle.static_load, dtype)
+
+    def settle(xi, u):
+        return _advance(coef, xi, u), None
+
+    def measure(carry, u):
+        xi, sums, fmax, lift = carry
+        acc, fdyn, travel = _outputs(coef, xi, u)
+        sums = (sums[0] + acc * acc, sums[1] + fdyn * fdyn, sums[2] + travel * travel)
+        fmax = jnp.maximum(fmax, jnp.abs(fdyn))
+        lift = lift + (fdyn < -f_static).astype(dtype)
+        return (_advance(coef, xi, u), sums, fmax, lift), None
+
+    xi = xi0
+    if n_settle:
+        xi, _ = lax.scan(settle, xi, u_t[:n_settle], unroll=unroll)
+    zeros = jnp.zeros(shape, dtype)
+    init = (xi, (zeros, zeros, zeros), zeros, zeros)
+    (_, sums, fmax, lift), _ = lax.scan(measure, init, u_t[n_settle:], unroll=unroll)
+    count = n_t - n_settle
+    acc, fdyn, travel = (jnp.sqrt(s / count) for s in sums)
+    finite = jnp.isfinite(acc) & jnp.isfinite(fdyn) & jnp.isfinite(travel) & jnp.isfinite(fmax)
+    status = jnp.where(finite, STATUS_OK, STATUS_NONFINITE).astype(jnp.int32)
+    return Metrics(acc, fdyn, travel, fmax, lift / count, status)
+
+
+def _settle_steps(scenario: Scenario) -> int:
+    if scenario.transient == "include":
+        return 0
+    return int(round(scenario.settle_time / scenario.dt))
+
+
+def _drive(scenario: Scenario, roads):
+    """The input sequence each simulation sees, ``(n_roads, T_in)``.
+
+    ``include``: the road from x = 0 to x = L' (M + 1 samples, the paper's ``t = 0:dt:L/v``),
+    starting from rest. ``discard``: the road is periodic, so the car first drives the last
+    ``settle_time`` seconds of it as a lead-in (wrapping round as often as needed) and the
+    statistics cover exactly one period, samples 0 … M−1. Over a whole period the cross terms of
+    the harmonics cancel, which is why this steady state matches the spectral method.
+    """
+    n_settle = _settle_steps(scenario)
+    if scenario.transient == "include":
+        return roads
+    period = roads.shape[-1] - 1
+    lead = np.arange(-n_settle, 0) % period
+    return jnp.concatenate([roads[:, lead], roads[:, :period]], axis=-1)
+
+
+def _pad(x, size):
+    """Pad the leading axis to ``size`` by repeating the last row (valid, finite values)."""
+    extra = size - x.shape[0]
+    if extra <= 0:
+        return x
+    return jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)], axis=0)
+
+
+def simulate(
+    scenario: Scenario,
+    k_s,
+    b_s,
+    seeds=(0,),
+    *,
+    method: str = "time",
+    dtype=jnp.float32,
+    max_batch: int = DEFAULT_MAX_BATCH,
+    unroll: int = 1,
+    validate: bool = True,
+) -> Metrics:
+    """RMS metrics of every design driven over every road seed.
+
+    Args:
+        scenario: the settings shared by all simulations.
+        k_s: ``(n_designs,)`` suspension stiffness, N/m.
+        b_s: ``(n_designs,)`` suspension damping, N·s/m.
+        seeds: ``(n_seeds,)`` road seeds; seed s always gives the same road.
+        method: ``"time"`` (exact discrete-time simulation) or ``"spectral"`` (periodic steady
+            state from the transfer functions, :mod:`qcm_jax.spectral`).
+        dtype: float32 (default) or float64 (needs ``jax_enable_x64``).
+        max_batch: most simulations run in one compiled call; larger grids are chunked (a
+            result never depends on the chunking).
+        unroll: ``lax.scan`` unroll factor (performance only).
+        validate: check the inputs (``ValueError`` naming the parameter) before tracing.
+
+    Returns:
+        :class:`Metrics`, each field ``(n_seeds, n_designs)``.
+    """
+    dtype = check_dtype(dtype)
+    k_s = np.atleast_1d(np.asarray(k_s, dtype=np.float64))
+    b_s = np.atleast_1d(np.asarray(b_s, dtype=np.float64))
+    seeds = np.atleast_1d(np.asarray(seeds))
+    if validate:
+        if k_s.shape != b_s.shape or k_s.ndim != 1:
+            raise ValueError(f"k_s, b_s: shapes {k_s.shape} and {b_s.shape} must be equal and 1-D")
+        validate_design(k_s, b_s)
+        _validate_seeds(seeds)
+        validate_scenario(scenario, k_s)
+        if method not in METHODS:
+            raise ValueError(f"method = {method!r}: expected time or spectral")
+        if int(max_batch) < 1:
+            raise ValueError(f"max_batch = {max_batch}: must be ≥ 1")
+    if method == "spectral":
+        from qcm_jax.spectral import spectral_metrics
+
+        return spectral_metrics(scenario, k_s, b_s, seeds, dtype=dtype, max_batch=max_batch)
+    roads = _drive(scenario, road_lib.road_samples(
+        scenario.road, seeds, scenario.speed, scenario.dt, dtype=dtype))
+    return _chunked(
+        lambda ks, bs, rd: _run_batch(
+            ks, bs, rd, scenario=scenario, n_settle=_settle_steps(scenario), dtype=dtype,
+            unroll=int(unroll),
+        ),
+        k_s.astype(dtype),
+        b_s.astype(dtype),
+        roads,
+        max_batch,
+    )
+
+
+def _validate_seeds(seeds: np.ndarray) -> None:
+    if seeds.size == 0:
+        raise ValueError("seeds: no road seeds given; expected at least one")
+    if not np.issubdtype(seeds.dtype, np.integer):
+        raise ValueError(f"seeds = {seeds.flat[0]}: road seeds must be integers")
+    if (seeds < 0).any() or (seeds >= 2**32).any():
+        raise ValueError(f"seed = {seeds[(seeds < 0) | (seeds >= 2**32)][0]}: must be in [0, 2³²)")
+
+
+def _chunked(run, k_s, b_s, roads, max_batch: int) -> Metrics:
+    """Apply ``run`` over (road, design) chunks of at most ``max_batch`` simulations.
+
+    Every chunk has the same shape (the last is padded and trimmed), so one compilation serves
+    all of them; chunks are concatenated back in order.
+    """
+    n_roads, n_designs = roads.shape[0], k_s.shape[0]
+    # XLA compiles a length-1 axis differently (the broadcast is simplified away), and that
+    # changes the last bit of float32 results; padding both axes to ≥ 2 keeps every
+    # simulation's arithmetic the same whatever the batch.
+    road_chunk = max(2, min(n_roads, max_batch))
+    design_chunk = max(2, min(n_designs, max_batch // road_chunk))
+    rows = []
+    for r0 in range(0, n_roads, road_chunk):
+        rd = _pad(roads[r0 : r0 + road_chunk], road_chunk)
+        cols = []
+        for d0 in range(0, n_designs, design_chunk):
+            ks = _pad(k_s[d0 : d0 + design_chunk], design_chunk)
+            bs = _pad(b_s[d0 : d0 + design_chunk], design_chunk)
+            out = run(ks, bs, rd)
+            n_r = min(road_chunk, n_roads - r0)
+            n_d = min(design_chunk, n_designs - d0)
+            cols.append(Metrics(*(f[:n_r, :n_d] for f in out)))
+        rows.append(Metrics(*(jnp.concatenate(c, axis=1) for c in zip(*cols))))
+    return Metrics(*(jnp.concatenate(r, axis=0) for r in zip(*rows)))
+
+
+@partial(jax.jit, static_argnames=("scenario", "dtype"))
+def _trajectory_batch(k_s, b_s, roads, *, scenario, dtype):
+    coef = _coefficients(scenario, k_s, b_s, dtype)
+    roads = roads.astype(dtype)
+    shape = (roads.shape[0], k_s.shape[0])
+    u_t = roads.T[:, :, None]
+    xi0 = [-b * u_t[0] + jnp.zeros(shape, dtype) for b in coef.b1]
+
+    def step(xi, u):
+        return _advance(coef, xi, u), jnp.stack(_outputs(coef, xi, u), -1)
+
+    _, ys = lax.scan(step, xi0, u_t)
+    return ys  # (T, R, D, n_outputs)
+
+
+def trajectories(scenario: Scenario, k_s, b_s, seeds=(0,), *, dtype=jnp.float32):
+    """Full output histories for a handful of simulations (for plots).
+
+    Returns:
+        ``(t, h, y)``: t ``(T,)`` s, h ``(n_seeds, T)`` road heights in m, and
+        y ``(n_seeds, n_designs, T, 3)`` outputs [z̈_s (m/s², weighted if so set), F_dyn (N),
+        travel (m)]. The transient setting is ignored: the whole run is returned.
+    """
+    dtype = check_dtype(dtype)
+    k_s = np.atleast_1d(np.asarray(k_s, np.float64))
+    b_s = np.atleast_1d(np.asarray(b_s, np.float64))
+    seeds = np.atleast_1d(np.asarray(seeds))
+    validate_design(k_s, b_s)
+    _validate_seeds(seeds)
+    validate_scenario(scenario, k_s)
+    roads = road_lib.road_samples(scenario.road, seeds, scenario.speed, scenario.dt, dtype=dtype)
+    ys = _trajectory_batch(
+        jnp.asarray(k_s, dtype), jnp.asarray(b_s, dtype), roads, scenario=scenario, dtype=dtype
+    )
+    t = np.arange(roads.shape[1]) * scenario.dt
+    return t, np.asarray(roads), np.asarray(jnp.moveaxis(ys, 0, 2))

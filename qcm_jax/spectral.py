@@ -1,0 +1,96 @@
+"""The frequency-domain method: periodic steady-state RMS from the transfer functions.
+
+An eq. 15 road is a sum of cosines with amplitudes A_i at the temporal frequencies
+ω_i = 2π n_i v. A linear system in periodic steady state answers each with |H(jω_i)|·A_i, and
+over one road period the cross terms vanish (Parseval), so
+
+    RMS y = sqrt( Σ_i |H_y(jω_i)|² A_i² / 2 )
+
+exactly, whatever the phases: the steady-state RMS of a harmonic-superposition road does not
+depend on its seed at all. What the time-domain simulation adds is the start from rest (the
+transient) and the sampling; with the transient discarded on a long road both agree (tested).
+
+It is both an independent check on the time-domain kernel and a fast path for optimization:
+its cost is n_designs × N complex rational evaluations, with no time loop.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from qcm_jax import road as road_lib
+from qcm_jax.vehicle import transfer_functions
+from qcm_jax.weighting import wk_response
+
+__all__ = ["harmonic_frequencies_hz", "spectral_rms", "spectral_metrics"]
+
+
+def harmonic_frequencies_hz(scenario) -> tuple[np.ndarray, np.ndarray]:
+    """(f_i in Hz, A_i in m) of the road the time-domain simulation drives over, float64."""
+    _, length = road_lib.road_grid(scenario.road, scenario.speed, scenario.dt)
+    amps = np.asarray(road_lib.harmonic_amplitudes(scenario.road, length, np.float64))
+    n = np.arange(1, amps.shape[0] + 1) / length
+    return n * scenario.speed, amps
+
+
+@partial(jax.jit, static_argnames=("vehicle", "weighted"))
+def spectral_rms(k_s, b_s, freqs_hz, amplitudes, *, vehicle, weighted: bool = False):
+    """Steady-state RMS of [z̈_s, F_dyn, travel] for each design.
+
+    Args:
+        k_s, b_s: ``(n_designs,)`` N/m and N·s/m.
+        freqs_hz: ``(N,)`` road harmonics' temporal frequencies, Hz.
+        amplitudes: ``(N,)`` their amplitudes A_i, m.
+        vehicle: :class:`~qcm_jax.vehicle.Vehicle` (static).
+        weighted: apply ISO 2631-1 W_k to the acceleration.
+
+    Returns:
+        ``(acc_rms, fdyn_rms, travel_rms)``, each ``(n_designs,)``, in m/s², N, m.
+    """
+    s = (2j * math.pi) * freqs_hz.astype(k_s.dtype)
+    h_acc, h_fdyn, h_travel = transfer_functions(vehicle, k_s[:, None], b_s[:, None], s)
+    if weighted:
+        h_acc = h_acc * wk_response(freqs_hz.astype(k_s.dtype))
+    power = 0.5 * amplitudes * amplitudes
+
+    def rms(h):
+        return jnp.sqrt(jnp.sum((h.real**2 + h.imag**2) * power, axis=-1))
+
+    return rms(h_acc), rms(h_fdyn), rms(h_travel)
+
+
+def spectral_metrics(scenario, k_s, b_s, seeds, *, dtype=jnp.float32, max_batch=1 << 16):
+    """:class:`~qcm_jax.simulate.Metrics` by the spectral method, ``(n_seeds, n_designs)``.
+
+    The values repeat along the seed axis (the steady state does not depend on the phases);
+    ``fdyn_max`` and ``liftoff_fraction`` are NaN: they need the phases and a time history.
+    """
+    from qcm_jax.simulate import STATUS_NONFINITE, STATUS_OK, Metrics
+
+    freqs, amps = harmonic_frequencies_hz(scenario)
+    f = jnp.asarray(freqs, dtype)
+    a = jnp.asarray(amps, dtype)
+    chunk = max(1, int(max_batch))
+    parts = []
+    for d0 in range(0, len(k_s), chunk):
+        parts.append(
+            spectral_rms(
+                jnp.asarray(k_s[d0 : d0 + chunk], dtype), jnp.asarray(b_s[d0 : d0 + chunk], dtype),
+                f, a, vehicle=scenario.vehicle, weighted=scenario.comfort == "weighted",
+            )
+        )
+    acc, fdyn, travel = (jnp.concatenate(p) for p in zip(*parts))
+    n_seeds = len(np.atleast_1d(seeds))
+
+    def tile(x):
+        return jnp.broadcast_to(x[None, :], (n_seeds, x.shape[0]))
+
+    finite = jnp.isfinite(acc) & jnp.isfinite(fdyn) & jnp.isfinite(travel)
+    status = jnp.where(finite, STATUS_OK, STATUS_NONFINITE).astype(jnp.int32)
+    nan = jnp.full((n_seeds, acc.shape[0]), jnp.nan, dtype)
+    return Metrics(tile(acc), tile(fdyn), tile(travel), nan, nan, tile(status))

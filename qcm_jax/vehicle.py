@@ -1,0 +1,222 @@
+"""The quarter-car vehicle: parameters, designs and the continuous state space (eqs. 8–14).
+
+A *vehicle* holds what the designer does not choose (masses, tyre, gravity); a *design* is the
+suspension, given either as (natural frequency f_ns, damping ratio ξ_s) or as (k_s, b_s) and
+converted both ways by eq. 14. Everything here is plain arithmetic on arrays so that designs can
+be batched, vmapped and differentiated.
+
+State vector (eq. 11):   x = [z_p, ż_p, z_s, ż_s]           (m, m/s, m, m/s)
+Input:                   u = h, the road height under the tyre (m)
+Outputs (eq. 13 + one):  y = [z̈_s, F_dyn, z_s − z_p]         (m/s², N, m)
+with F_dyn = k_p (h − z_p) the dynamic tyre force (positive = more load on the road).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "Vehicle",
+    "PAPER_VEHICLE",
+    "OUTPUT_NAMES",
+    "stiffness_damping",
+    "frequency_ratio",
+    "state_space",
+    "transfer_functions",
+    "mode_frequencies_hz",
+    "validate_vehicle",
+    "validate_design",
+]
+
+OUTPUT_NAMES = ("acc", "fdyn", "travel")
+
+
+class Vehicle(NamedTuple):
+    """Quarter-car parameters that are not design variables (paper Table 4).
+
+    Attributes:
+        sprung_mass: m_s, kg (a quarter of the body).
+        unsprung_mass: m_p, kg (wheel, tyre, half-axle).
+        tyre_stiffness: k_p, N/m.
+        g: gravitational acceleration used for the static load, m/s². The paper's 625 N limit is
+            25 % of m_s·g with g = 10 m/s².
+        static_force: F_stat, N, the static wheel load used by the safety margin (eq. 3) and the
+            lift-off test. ``None`` means the paper's choice m_s·g (the sprung weight only).
+    """
+
+    sprung_mass: float = 250.0
+    unsprung_mass: float = 40.0
+    tyre_stiffness: float = 200_000.0
+    g: float = 10.0
+    static_force: float | None = None
+
+    @property
+    def static_load(self) -> float:
+        """F_stat in N (eq. 3): ``static_force`` or, by default, m_s·g as in the paper."""
+        if self.static_force is not None:
+            return float(self.static_force)
+        return float(self.sprung_mass) * float(self.g)
+
+
+PAPER_VEHICLE = Vehicle()
+
+
+def stiffness_damping(sprung_mass, natural_frequency_hz, damping_ratio):
+    """Eq. 14 inverted: (f_ns, ξ_s) → (k_s, b_s).
+
+    Args:
+        sprung_mass: m_s in kg.
+        natural_frequency_hz: f_ns in Hz, any shape.
+        damping_ratio: ξ_s, dimensionless, broadcastable with ``natural_frequency_hz``.
+
+    Returns:
+        ``(k_s, b_s)`` in N/m and N·s/m: k_s = m_s (2π f_ns)², b_s = 2 ξ_s √(m_s k_s).
+    """
+    omega = 2.0 * math.pi * natural_frequency_hz
+    k_s = sprung_mass * omega**2
+    b_s = 2.0 * damping_ratio * sprung_mass * omega
+    return k_s, b_s
+
+
+def frequency_ratio(sprung_mass, suspension_stiffness, suspension_damping):
+    """Eq. 14: (k_s, b_s) → (f_ns, ξ_s). ξ_s is NaN where k_s = 0 (no spring, no ratio)."""
+    xp = jnp if isinstance(suspension_stiffness, jnp.ndarray) else np
+    k_s = xp.asarray(suspension_stiffness)
+    f_ns = xp.sqrt(k_s / sprung_mass) / (2.0 * math.pi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xi = xp.where(k_s > 0, suspension_damping / (2.0 * xp.sqrt(sprung_mass * k_s)), xp.nan)
+    return f_ns, xi
+
+
+def state_space(vehicle: Vehicle, suspension_stiffness, suspension_damping, *, xp=jnp):
+    """Continuous-time matrices of eqs. 12–13 (plus the travel output), batched over designs.
+
+    Args:
+        vehicle: the fixed parameters.
+        suspension_stiffness: k_s, N/m, shape ``(...,)``.
+        suspension_damping: b_s, N·s/m, same shape.
+        xp: ``jax.numpy`` (default) or ``numpy``.
+
+    Returns:
+        ``A (..., 4, 4)``, ``B (..., 4, 1)``, ``C (..., 3, 4)``, ``D (..., 3, 1)`` with
+        ẋ = A x + B h and y = C x + D h, y = [z̈_s, F_dyn, z_s − z_p].
+    """
+    k_s = xp.asarray(suspension_stiffness)
+    b_s = xp.asarray(suspension_damping, dtype=k_s.dtype)
+    m_s, m_p, k_p = vehicle.sprung_mass, vehicle.unsprung_mass, vehicle.tyre_stiffness
+    zero = xp.zeros_like(k_s)
+    one = xp.ones_like(k_s)
+    # Row by row exactly as eq. 12; the last row is also C's first row (eq. 13).
+    acc_row = [k_s / m_s, b_s / m_s, -k_s / m_s, -b_s / m_s]
+    A = xp.stack(
+        [
+            xp.stack([zero, one, zero, zero], -1),
+            xp.stack([-(k_p + k_s) / m_p, -b_s / m_p, k_s / m_p, b_s / m_p], -1),
+            xp.stack([zero, zero, zero, one], -1),
+            xp.stack(acc_row, -1),
+        ],
+        -2,
+    )
+    B = xp.stack([zero, zero + k_p / m_p, zero, zero], -1)[..., None]
+    C = xp.stack(
+        [
+            xp.stack(acc_row, -1),
+            xp.stack([zero - k_p, zero, zero, zero], -1),
+            xp.stack([-one, zero, one, zero], -1),
+        ],
+        -2,
+    )
+    D = xp.stack([zero, zero + k_p, zero], -1)[..., None]
+    return A, B, C, D
+
+
+def transfer_functions(vehicle: Vehicle, suspension_stiffness, suspension_damping, s):
+    """Closed-form transfer functions from road height h to the three outputs.
+
+    Eliminating z_s from eqs. 8–9 in the Laplace domain gives the common denominator
+    Δ(s) = (m_p s² + k_p)(m_s s² + b_s s + k_s) + m_s s² (b_s s + k_s), and
+
+        z̈_s / h  = k_p s² (b_s s + k_s) / Δ
+        F_dyn / h = k_p s² [m_p (m_s s² + b_s s + k_s) + m_s (b_s s + k_s)] / Δ
+        (z_s − z_p) / h = −k_p m_s s² / Δ
+
+    These equal C (sI − A)⁻¹ B + D of :func:`state_space` (tested); the closed form is the fast
+    path of the spectral method.
+
+    Args:
+        suspension_stiffness, suspension_damping: k_s (N/m), b_s (N·s/m), broadcastable with s.
+        s: complex Laplace variable (use 1j·ω, ω in rad/s), any broadcastable shape.
+
+    Returns:
+        ``(H_acc, H_fdyn, H_travel)`` complex arrays in (m/s²)/m, N/m and m/m.
+    """
+    m_s, m_p, k_p = vehicle.sprung_mass, vehicle.unsprung_mass, vehicle.tyre_stiffness
+    k_s, b_s = suspension_stiffness, suspension_damping
+    s2 = s * s
+    spring_damper = b_s * s + k_s
+    sprung = m_s * s2 + spring_damper
+    delta = (m_p * s2 + k_p) * sprung + m_s * s2 * spring_damper
+    h_acc = k_p * s2 * spring_damper / delta
+    h_fdyn = k_p * s2 * (m_p * sprung + m_s * spring_damper) / delta
+    h_travel = -k_p * m_s * s2 / delta
+    return h_acc, h_fdyn, h_travel
+
+
+def mode_frequencies_hz(vehicle: Vehicle, suspension_stiffness) -> np.ndarray:
+    """Undamped natural frequencies of the two modes (sprung 'bounce', wheel 'hop'), Hz.
+
+    Eigenvalues of the undamped mass–stiffness problem, computed in numpy float64 for
+    validation and plotting. Returns shape ``(..., 2)``, ascending.
+    """
+    k_s = np.asarray(suspension_stiffness, dtype=np.float64)
+    m_s, m_p, k_p = vehicle.sprung_mass, vehicle.unsprung_mass, vehicle.tyre_stiffness
+    # det(K − ω² M) = 0 for M = diag(m_p, m_s), K = [[k_p + k_s, −k_s], [−k_s, k_s]].
+    a = m_p * m_s
+    b = -(m_p * k_s + m_s * (k_p + k_s))
+    c = k_p * k_s
+    disc = np.sqrt(np.maximum(b * b - 4 * a * c, 0.0))
+    w2 = np.stack([(-b - disc) / (2 * a), (-b + disc) / (2 * a)], -1)
+    return np.sqrt(np.maximum(w2, 0.0)) / (2 * math.pi)
+
+
+def _check_positive(name: str, value) -> None:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.size == 0:
+        raise ValueError(f"{name}: no values given; expected at least one positive number")
+    bad = ~np.isfinite(arr) | (arr <= 0)
+    if bad.any():
+        raise ValueError(f"{name} = {arr[bad].flat[0]:g}: must be a finite number > 0")
+
+
+def validate_vehicle(vehicle: Vehicle) -> None:
+    """Raise ``ValueError`` naming the parameter if a vehicle parameter is not physical."""
+    _check_positive("sprung_mass", vehicle.sprung_mass)
+    _check_positive("unsprung_mass", vehicle.unsprung_mass)
+    _check_positive("tyre_stiffness", vehicle.tyre_stiffness)
+    _check_positive("g", vehicle.g)
+    if vehicle.static_force is not None:
+        _check_positive("static_force", vehicle.static_force)
+
+
+def validate_design(suspension_stiffness, suspension_damping) -> None:
+    """Designs: k_s ≥ 0 (0 = no suspension, allowed for sweeps), b_s > 0 wherever k_s > 0."""
+    k_s = np.asarray(suspension_stiffness, dtype=np.float64)
+    b_s = np.asarray(suspension_damping, dtype=np.float64)
+    if k_s.size == 0:
+        raise ValueError("designs: no designs given; expected at least one")
+    for name, arr in (("k_s", k_s), ("b_s", b_s)):
+        if not np.isfinite(arr).all():
+            raise ValueError(f"{name} = {arr[~np.isfinite(arr)].flat[0]:g}: must be finite")
+    if (k_s < 0).any():
+        raise ValueError(f"k_s = {k_s[k_s < 0].flat[0]:g} N/m: must be ≥ 0")
+    k_s, b_s = np.broadcast_arrays(k_s, b_s)
+    bad = (b_s < 0) | ((k_s > 0) & (b_s <= 0))
+    if bad.any():
+        raise ValueError(
+            f"b_s = {b_s[bad].flat[0]:g} N·s/m: must be > 0 (damping ratio ξ_s > 0) "
+            "wherever k_s > 0"
+        )

@@ -1,0 +1,105 @@
+import numpy as np
+import pytest
+
+import jax
+import jax.numpy as jnp
+from qcm_jax import road
+from qcm_jax.road import RoadSpec
+
+
+def test_fft_synthesis_equals_direct_sum():
+    spec = RoadSpec(k=2.0, length=250.0)
+    n_samples, length = road.road_grid(spec, 30.0, 1e-3)
+    amps = road.harmonic_amplitudes(spec, length, jnp.float64)
+    phases = road.road_phases(jax.random.PRNGKey(road.ROAD_STREAM), [0, 7], amps.shape[0])
+    h = road.synthesize(amps, phases.astype(jnp.float64), n_samples)
+    x = np.arange(n_samples) * length / n_samples
+    ref = road.direct_sum(amps, phases, x, length)
+    np.testing.assert_allclose(h, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+
+
+def test_samples_are_eq15_at_x_equals_vt():
+    spec = RoadSpec(k=3.0, length=100.0)
+    v, dt = 25.0, 2e-3
+    h = road.road_samples(spec, [3], v, dt, dtype=jnp.float64)[0]
+    n_samples, length = road.road_grid(spec, v, dt)
+    assert h.shape == (n_samples + 1,)
+    assert abs(length - 100.0) <= v * dt / 2
+    t = np.arange(h.shape[0]) * dt
+    amps = road.harmonic_amplitudes(spec, length, jnp.float64)
+    phases = road.road_phases(jax.random.PRNGKey(road.ROAD_STREAM), [3], amps.shape[0])[0]
+    np.testing.assert_allclose(h, road.direct_sum(amps, phases, v * t, length), atol=1e-12)
+
+
+def test_paper_grid_has_8334_samples():
+    n_samples, length = road.road_grid(RoadSpec(), 30.0, 1e-3)
+    assert n_samples + 1 == 8334
+    assert length == pytest.approx(249.99)
+
+
+def test_road_is_its_own_seed_only():
+    spec = RoadSpec()
+    both = road.road_samples(spec, [5, 9], 30.0, 1e-3)
+    alone = road.road_samples(spec, [9], 30.0, 1e-3)
+    np.testing.assert_array_equal(both[1], alone[0])
+    assert not np.allclose(both[0], both[1])
+
+
+def test_float32_and_float64_share_the_road():
+    spec = RoadSpec()
+    h32 = road.road_samples(spec, [1], 30.0, 1e-3, dtype=jnp.float32)
+    h64 = road.road_samples(spec, [1], 30.0, 1e-3, dtype=jnp.float64)
+    scale = float(jnp.abs(h64).max())
+    assert float(jnp.abs(h32 - h64).max()) < 1e-5 * scale
+
+
+@pytest.mark.parametrize("k", [2.0, 3.0, 4.5])
+def test_periodogram_follows_class_line(k):
+    # One-sided periodogram of the spatial samples, averaged over seeds and over octave-wide
+    # bands, must sit on G_d(n) = 2^(2K−1)·1e-6 (n0/n)² (and the phases must not matter).
+    spec = RoadSpec(k=k, length=250.0)
+    v, dt = 10.0, 5e-3  # 0.05 m spacing
+    h = np.asarray(road.road_samples(spec, np.arange(8), v, dt, dtype=jnp.float64))[:, :-1]
+    n_samples, length = road.road_grid(spec, v, dt)
+    dx = length / n_samples
+    X = np.fft.rfft(h, axis=-1)
+    psd = 2 * np.abs(X) ** 2 * dx / n_samples  # one-sided, m³
+    n = np.fft.rfftfreq(n_samples, dx)
+    expected = road.psd_at_n0(k) * (spec.n0 / np.where(n > 0, n, np.inf)) ** 2
+    band = (n >= 0.01) & (n <= 4.0)
+    np.testing.assert_allclose(psd[:, band].mean(0), expected[band], rtol=1e-8)
+    assert np.all(psd[:, n > 4.0 + 1e-9] < 1e-20)
+
+
+def test_iso_classes_and_k():
+    lo, mean, hi = road.iso_class_psd("A")
+    assert (lo, mean, hi) == pytest.approx((8e-6, 16e-6, 32e-6))
+    assert road.iso_class_psd("b")[1] == pytest.approx(64e-6)
+    assert road.iso_class_psd("H")[2] == pytest.approx(16e-6 * 4**7 * 2)
+    assert road.k_from_psd(32e-6) == pytest.approx(3.0)  # K = 3 is the A/B boundary
+    assert road.psd_at_n0(2.0) == pytest.approx(8e-6)  # the paper's K = 2 lies inside A
+    assert road.road_k(RoadSpec(k=2.0, iso_class="B")) == pytest.approx(3.5)
+    with pytest.raises(ValueError, match="iso_class"):
+        road.iso_class_psd("Z")
+
+
+@pytest.mark.parametrize(
+    "kwargs, speed, dt, match",
+    [
+        ({"length": 0.0}, 30.0, 1e-3, "length"),
+        ({"length": -5.0}, 30.0, 1e-3, "length"),
+        ({}, 0.0, 1e-3, "speed"),
+        ({}, float("nan"), 1e-3, "speed"),
+        ({}, 30.0, -1e-3, "dt"),
+        ({"k": float("inf")}, 30.0, 1e-3, "road_k"),
+        ({"iso_class": "Q"}, 30.0, 1e-3, "iso_class"),
+    ],
+)
+def test_bad_road(kwargs, speed, dt, match):
+    with pytest.raises(ValueError, match=match):
+        road.validate_road(RoadSpec(**kwargs), speed, dt)
+
+
+def test_dt_too_coarse_names_the_largest_dt():
+    with pytest.raises(ValueError, match=r"dt = 0.005 s.*use dt < 0.00416667"):
+        road.validate_road(RoadSpec(), 30.0, 5e-3)

@@ -1,0 +1,205 @@
+import numpy as np
+import pytest
+import scipy.signal
+
+import jax.numpy as jnp
+from qcm_jax import road as road_lib
+from qcm_jax.simulate import (
+    STATUS_NONFINITE,
+    STATUS_OK,
+    Scenario,
+    _run_batch,
+    plant,
+    simulate,
+    trajectories,
+)
+from qcm_jax.vehicle import PAPER_VEHICLE, stiffness_damping
+
+PAPER = Scenario()
+DESIGNS = stiffness_damping(250.0, np.array([0.0, 1.0, 1.2, 2.5, 7.0]), np.array([0.3, 0.12, 0.55, 0.2, 0.9]))
+
+
+def _lsim_rms(scenario, k_s, b_s, seed, interp=True, settle=0):
+    A, B, C, D = plant(scenario.vehicle, np.array(k_s), np.array(b_s), scenario.comfort, xp=np)
+    h = np.asarray(road_lib.road_samples(scenario.road, [seed], scenario.speed, scenario.dt,
+                                         dtype=jnp.float64))[0]
+    if settle:  # lead-in: the end of the periodic road, then exactly one period
+        h = np.concatenate([h[-1 - settle : -1], h[:-1]])
+    t = np.arange(h.size) * scenario.dt
+    _, y, _ = scipy.signal.lsim((A, B, C, D), h, t, interp=interp)
+    y = y[settle:]
+    f_static = scenario.vehicle.static_load
+    return np.sqrt((y**2).mean(0)), np.abs(y[:, 1]).max(), (y[:, 1] < -f_static).mean()
+
+
+@pytest.mark.parametrize("hold", ["foh", "zoh"])
+def test_float64_equals_scipy_lsim(hold):
+    scenario = PAPER._replace(hold=hold)
+    k_s, b_s = DESIGNS
+    got = simulate(scenario, k_s, b_s, [0, 4], dtype=jnp.float64)
+    for j, seed in enumerate([0, 4]):
+        for i in range(len(k_s)):
+            rms, fmax, _ = _lsim_rms(scenario, k_s[i], b_s[i], seed, interp=hold == "foh")
+            np.testing.assert_allclose(
+                [got.acc_rms[j, i], got.fdyn_rms[j, i], got.travel_rms[j, i]], rms, rtol=1e-6
+            )
+            np.testing.assert_allclose(got.fdyn_max[j, i], fmax, rtol=1e-6)
+    assert (np.asarray(got.status) == STATUS_OK).all()
+
+
+def test_liftoff_on_rough_road_matches_lsim():
+    scenario = PAPER._replace(road=road_lib.RoadSpec(k=5.5), speed=40.0)
+    k_s, b_s = stiffness_damping(250.0, np.array([1.0, 3.0]), np.array([0.1, 0.1]))
+    got = simulate(scenario, k_s, b_s, [2], dtype=jnp.float64)
+    for i in range(2):
+        _, _, lift = _lsim_rms(scenario, k_s[i], b_s[i], 2)
+        assert lift > 0.01
+        assert got.liftoff_fraction[0, i] == pytest.approx(lift, abs=1e-12)
+
+
+def test_discard_transient_matches_lsim_tail():
+    scenario = PAPER._replace(transient="discard", settle_time=1.5)
+    k_s, b_s = DESIGNS
+    got = simulate(scenario, k_s[1:3], b_s[1:3], [1], dtype=jnp.float64)
+    for i in range(2):
+        rms, _, _ = _lsim_rms(scenario, k_s[1 + i], b_s[1 + i], 1, settle=1500)
+        np.testing.assert_allclose(got.acc_rms[0, i], rms[0], rtol=1e-6)
+
+
+def test_float32_within_1e3_of_float64():
+    fn = np.linspace(0.0, 10.0, 21)
+    k_s, b_s = stiffness_damping(250.0, fn, 0.3)
+    m32 = simulate(PAPER, k_s, b_s, [0, 1], dtype=jnp.float32)
+    m64 = simulate(PAPER, k_s, b_s, [0, 1], dtype=jnp.float64)
+    assert m32.acc_rms.dtype == jnp.float32
+    for name in ("acc_rms", "fdyn_rms", "travel_rms", "fdyn_max"):
+        a, b = np.asarray(getattr(m32, name), np.float64), np.asarray(getattr(m64, name))
+        ok = b > 0
+        np.testing.assert_allclose(a[ok], b[ok], rtol=1e-3, err_msg=name)
+
+
+def test_time_domain_agrees_with_spectral_on_long_road():
+    scenario = PAPER._replace(road=road_lib.RoadSpec(length=2000.0), transient="discard",
+                              settle_time=5.0)
+    k_s, b_s = DESIGNS
+    k_s, b_s = k_s[1:], b_s[1:]
+    t = simulate(scenario, k_s, b_s, [0], dtype=jnp.float64)
+    s = simulate(scenario, k_s, b_s, [0], method="spectral", dtype=jnp.float64)
+    for name in ("acc_rms", "fdyn_rms", "travel_rms"):
+        np.testing.assert_allclose(getattr(t, name), getattr(s, name), rtol=0.01, err_msg=name)
+
+
+def test_weighted_comfort_time_vs_spectral():
+    scenario = PAPER._replace(road=road_lib.RoadSpec(length=2000.0), transient="discard",
+                              settle_time=5.0, comfort="weighted")
+    k_s, b_s = DESIGNS
+    t = simulate(scenario, k_s[1:], b_s[1:], [0], dtype=jnp.float64)
+    s = simulate(scenario, k_s[1:], b_s[1:], [0], method="spectral", dtype=jnp.float64)
+    np.testing.assert_allclose(t.acc_rms, s.acc_rms, rtol=0.01)
+    u = simulate(scenario._replace(comfort="unweighted"), k_s[1:], b_s[1:], [0],
+                 dtype=jnp.float64)
+    assert not np.allclose(t.acc_rms, u.acc_rms, rtol=0.05)  # the weighting does something
+    np.testing.assert_array_equal(t.fdyn_rms, u.fdyn_rms * 0 + t.fdyn_rms)
+
+
+def test_weighted_time_domain_equals_lsim_of_augmented_system():
+    scenario = PAPER._replace(comfort="weighted")
+    k_s, b_s = DESIGNS
+    got = simulate(scenario, k_s[2:3], b_s[2:3], [0], dtype=jnp.float64)
+    rms, _, _ = _lsim_rms(scenario, k_s[2], b_s[2], 0)
+    np.testing.assert_allclose(got.acc_rms[0, 0], rms[0], rtol=1e-6)
+
+
+def test_batch_equals_one_at_a_time_exactly():
+    k_s, b_s = DESIGNS
+    seeds = [3, 0, 11]
+    batch = simulate(PAPER, k_s, b_s, seeds)
+    for j, seed in enumerate(seeds):
+        for i in range(len(k_s)):
+            one = simulate(PAPER, k_s[i : i + 1], b_s[i : i + 1], [seed])
+            for name, field in one._asdict().items():
+                np.testing.assert_array_equal(field[0, 0], getattr(batch, name)[j, i], err_msg=name)
+
+
+def test_chunking_and_order_do_not_change_results():
+    k_s, b_s = DESIGNS
+    seeds = np.arange(5)
+    whole = simulate(PAPER, k_s, b_s, seeds)
+    chunked = simulate(PAPER, k_s, b_s, seeds, max_batch=3)
+    for a, b in zip(whole, chunked):
+        np.testing.assert_array_equal(a, b)
+    perm = np.array([4, 2, 0, 3, 1])
+    shuffled = simulate(PAPER, k_s[perm], b_s[perm], seeds[::-1])
+    for a, b in zip(whole, shuffled):
+        np.testing.assert_array_equal(np.asarray(a)[::-1][:, perm], b)
+
+
+def test_second_call_does_not_recompile():
+    k_s, b_s = DESIGNS
+    simulate(PAPER, k_s, b_s, [0, 1])
+    before = _run_batch._cache_size()
+    simulate(PAPER, k_s * 1.1, b_s * 0.9, [5, 6])
+    assert _run_batch._cache_size() == before
+
+
+def test_no_suspension_means_no_body_motion():
+    m = simulate(PAPER, [0.0], [0.0], [0], dtype=jnp.float64)
+    assert float(m.acc_rms[0, 0]) == 0.0
+    assert float(m.fdyn_rms[0, 0]) > 0.0
+
+
+def test_nonfinite_is_reported_per_simulation():
+    k_s, b_s = DESIGNS
+    roads = road_lib.road_samples(PAPER.road, [0, 1], PAPER.speed, PAPER.dt)
+    roads = roads.at[1, 100].set(jnp.nan)
+    m = _run_batch(jnp.asarray(k_s, jnp.float32), jnp.asarray(b_s, jnp.float32), roads,
+                   scenario=PAPER, n_settle=0, dtype=np.dtype(np.float32), unroll=1)
+    assert (np.asarray(m.status[0]) == STATUS_OK).all()
+    assert (np.asarray(m.status[1]) == STATUS_NONFINITE).all()
+
+
+def test_trajectories_match_rms():
+    k_s, b_s = DESIGNS
+    t, h, y = trajectories(PAPER, k_s[1:3], b_s[1:3], [0], dtype=jnp.float64)
+    m = simulate(PAPER, k_s[1:3], b_s[1:3], [0], dtype=jnp.float64)
+    assert y.shape == (1, 2, t.size, 3) and h.shape == (1, t.size)
+    np.testing.assert_allclose(np.sqrt((y[0, :, :, 0] ** 2).mean(-1)), m.acc_rms[0], rtol=1e-10)
+    np.testing.assert_allclose(np.sqrt((y[0, :, :, 1] ** 2).mean(-1)), m.fdyn_rms[0], rtol=1e-10)
+
+
+@pytest.mark.parametrize(
+    "change, k_s, b_s, seeds, match",
+    [
+        ({}, [1000.0], [-1.0], [0], "b_s"),
+        ({}, [np.nan], [100.0], [0], "k_s"),
+        ({}, [1000.0], [100.0], [-1], "seed"),
+        ({}, [1000.0], [100.0], [], "seeds"),
+        ({"speed": -3.0}, [1000.0], [100.0], [0], "speed"),
+        ({"dt": 0.0}, [1000.0], [100.0], [0], "dt"),
+        ({"dt": 0.01}, [1000.0], [100.0], [0], "dt"),
+        ({"hold": "cubic"}, [1000.0], [100.0], [0], "hold"),
+        ({"transient": "skip"}, [1000.0], [100.0], [0], "transient"),
+        ({"transient": "discard", "settle_time": -1.0}, [1000.0], [100.0], [0], "settle_time"),
+        ({"vehicle": PAPER_VEHICLE._replace(sprung_mass=0.0)}, [1000.0], [100.0], [0],
+         "sprung_mass"),
+    ],
+)
+def test_bad_inputs(change, k_s, b_s, seeds, match):
+    with pytest.raises(ValueError, match=match):
+        simulate(PAPER._replace(**change), k_s, b_s, seeds)
+
+
+def test_wheel_hop_dt_check():
+    # A very stiff tyre pushes wheel hop above the sampling Nyquist frequency.
+    stiff = PAPER._replace(vehicle=PAPER_VEHICLE._replace(tyre_stiffness=1e9), dt=2e-3,
+                           speed=10.0)
+    with pytest.raises(ValueError, match="wheel hop"):
+        simulate(stiff, [1000.0], [100.0], [0])
+
+
+def test_float64_needs_x64(monkeypatch):
+    import jax
+
+    with jax.enable_x64(False):
+        with pytest.raises(ValueError, match="x64"):
+            simulate(PAPER, [1000.0], [100.0], [0], dtype=np.float64)
