@@ -32,6 +32,7 @@ __all__ = [
     "ConfigError",
     "Field",
     "bundled_scenario",
+    "check_value",
     "default_scenario",
     "format_scenario",
     "load_scenario",
@@ -318,6 +319,20 @@ def _check_tree(data: Mapping[str, Any], schema: Schema, where: _Where) -> dict[
             key: _check_entry(schema, section, key, value, where) for key, value in entries.items()
         }
     return checked
+
+
+def check_value(field: Field, value: Any, name: str) -> Any:
+    """One value checked against its field, e.g. a command-line flag's.
+
+    Raises:
+        ConfigError: ``"{name} = {value}: {what is allowed}"`` on one line.
+    """
+    try:
+        return field.check(value)
+    except _Invalid as exc:
+        if exc.index is not None:
+            value = value[exc.index]
+        raise ConfigError(f"{name} = {_show(value)}: {exc.reason}") from None
 
 
 def default_scenario(schema: Schema) -> dict[str, dict[str, Any]]:

@@ -132,13 +132,12 @@ def road_phases(key: jax.Array, seeds, n_harmonics: int) -> jax.Array:
     return jax.vmap(one)(seeds)
 
 
-def harmonic_amplitudes(spec: RoadSpec, road_length: float, dtype=jnp.float32) -> jax.Array:
-    """A_i of eq. 15 for i = 1 … N on a road of length ``road_length`` (m). Shape ``(N,)``."""
+def harmonic_amplitudes(spec: RoadSpec, road_length: float) -> np.ndarray:
+    """A_i of eq. 15 for i = 1 … N on a road of length ``road_length`` (m). ``(N,)`` float64."""
     n_harm = harmonic_count(spec)
     dn = 1.0 / road_length
     i = np.arange(1, n_harm + 1, dtype=np.float64)
-    amp = math.sqrt(dn) * 2.0 ** road_k(spec) * 1e-3 * spec.n0 / (i * dn)
-    return jnp.asarray(amp, dtype=dtype)
+    return math.sqrt(dn) * 2.0 ** road_k(spec) * 1e-3 * spec.n0 / (i * dn)
 
 
 def synthesize(amplitudes: jax.Array, phases: jax.Array, n_samples: int) -> jax.Array:
@@ -199,7 +198,7 @@ def road_samples(
     if key is None:
         key = jax.random.PRNGKey(ROAD_STREAM)
     n_samples, length = road_grid(spec, speed, dt)
-    amps = harmonic_amplitudes(spec, length, dtype)
+    amps = jnp.asarray(harmonic_amplitudes(spec, length), dtype)
     phases = road_phases(key, seeds, amps.shape[0])
     h = synthesize(amps, phases, n_samples)
     return jnp.concatenate([h, h[..., :1]], axis=-1)

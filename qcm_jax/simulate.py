@@ -303,6 +303,7 @@ def simulate(
     max_batch: int = DEFAULT_MAX_BATCH,
     unroll: int = 1,
     validate: bool = True,
+    on_chunk=None,
 ) -> Metrics:
     """RMS metrics of every design driven over every road seed.
 
@@ -318,6 +319,7 @@ def simulate(
             result never depends on the chunking).
         unroll: ``lax.scan`` unroll factor (performance only).
         validate: check the inputs (``ValueError`` naming the parameter) before tracing.
+        on_chunk: optional ``callback(n_simulations_done_in_chunk)`` (progress bars).
 
     Returns:
         :class:`Metrics`, each field ``(n_seeds, n_designs)``.
@@ -351,6 +353,7 @@ def simulate(
         b_s.astype(dtype),
         roads,
         max_batch,
+        on_chunk,
     )
 
 
@@ -363,7 +366,7 @@ def _validate_seeds(seeds: np.ndarray) -> None:
         raise ValueError(f"seed = {seeds[(seeds < 0) | (seeds >= 2**32)][0]}: must be in [0, 2³²)")
 
 
-def _chunked(run, k_s, b_s, roads, max_batch: int) -> Metrics:
+def _chunked(run, k_s, b_s, roads, max_batch: int, on_chunk=None) -> Metrics:
     """Apply ``run`` over (road, design) chunks of at most ``max_batch`` simulations.
 
     Every chunk has the same shape (the last is padded and trimmed), so one compilation serves
@@ -386,6 +389,9 @@ def _chunked(run, k_s, b_s, roads, max_batch: int) -> Metrics:
             n_r = min(road_chunk, n_roads - r0)
             n_d = min(design_chunk, n_designs - d0)
             cols.append(Metrics(*(f[:n_r, :n_d] for f in out)))
+            if on_chunk is not None:
+                jax.block_until_ready(out)
+                on_chunk(n_r * n_d)
         rows.append(Metrics(*(jnp.concatenate(c, axis=1) for c in zip(*cols))))
     return Metrics(*(jnp.concatenate(r, axis=0) for r in zip(*rows)))
 

@@ -33,7 +33,7 @@ __all__ = ["harmonic_frequencies_hz", "spectral_rms", "spectral_metrics"]
 def harmonic_frequencies_hz(scenario) -> tuple[np.ndarray, np.ndarray]:
     """(f_i in Hz, A_i in m) of the road the time-domain simulation drives over, float64."""
     _, length = road_lib.road_grid(scenario.road, scenario.speed, scenario.dt)
-    amps = np.asarray(road_lib.harmonic_amplitudes(scenario.road, length, np.float64))
+    amps = road_lib.harmonic_amplitudes(scenario.road, length)
     n = np.arange(1, amps.shape[0] + 1) / length
     return n * scenario.speed, amps
 

@@ -10,7 +10,7 @@ from qcm_jax.road import RoadSpec
 def test_fft_synthesis_equals_direct_sum():
     spec = RoadSpec(k=2.0, length=250.0)
     n_samples, length = road.road_grid(spec, 30.0, 1e-3)
-    amps = road.harmonic_amplitudes(spec, length, jnp.float64)
+    amps = jnp.asarray(road.harmonic_amplitudes(spec, length))
     phases = road.road_phases(jax.random.PRNGKey(road.ROAD_STREAM), [0, 7], amps.shape[0])
     h = road.synthesize(amps, phases.astype(jnp.float64), n_samples)
     x = np.arange(n_samples) * length / n_samples
@@ -26,7 +26,7 @@ def test_samples_are_eq15_at_x_equals_vt():
     assert h.shape == (n_samples + 1,)
     assert abs(length - 100.0) <= v * dt / 2
     t = np.arange(h.shape[0]) * dt
-    amps = road.harmonic_amplitudes(spec, length, jnp.float64)
+    amps = jnp.asarray(road.harmonic_amplitudes(spec, length))
     phases = road.road_phases(jax.random.PRNGKey(road.ROAD_STREAM), [3], amps.shape[0])[0]
     np.testing.assert_allclose(h, road.direct_sum(amps, phases, v * t, length), atol=1e-12)
 

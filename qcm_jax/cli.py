@@ -1,0 +1,418 @@
+"""The ``qcm-jax`` command line: parse, validate, delegate, write.
+
+Every command follows the same path: flags (and an optional ``--config`` TOML file) become one
+settings dict (:mod:`qcm_jax.scenario`), everything is validated before any computation or
+file, the work is delegated to the library, and outputs are written atomically. A mistake gives
+one line on stderr and exit status 2; nothing is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["main"]
+
+PROG = "qcm-jax"
+
+
+class UsageError(ValueError):
+    """A malformed command line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, no usage block
+        words = self.prog.split()
+        raise UsageError(f"{words[-1]}: {message}" if len(words) > 1 else message)
+
+
+# ---------------------------------------------------------------------------------------------
+# Flags: each scenario flag names its (section, key) in the settings.
+# ---------------------------------------------------------------------------------------------
+
+# flag, section, key, kind ("scalar" or "list"), help
+_SCENARIO_FLAGS = [
+    ("--sprung-mass", "vehicle", "sprung_mass", "scalar", "m_s, kg (250)"),
+    ("--unsprung-mass", "vehicle", "unsprung_mass", "scalar", "m_p, kg (40)"),
+    ("--tyre-stiffness", "vehicle", "tyre_stiffness", "scalar", "k_p, N/m (200000)"),
+    ("--g", "vehicle", "g", "scalar", "gravity for the static load, m/s² (10)"),
+    ("--static-force", "vehicle", "static_force", "scalar", "F_stat, N (0 = m_s·g)"),
+    ("--length", "road", "length", "scalar", "road length L, m (250)"),
+    ("--n-max", "road", "n_max", "scalar", "highest spatial frequency, cycles/m (4)"),
+    ("--n0", "road", "n0", "scalar", "reference spatial frequency, cycles/m (0.1)"),
+    ("--dt", "simulation", "dt", "scalar", "time step, s (0.001)"),
+    ("--method", "simulation", "method", "scalar", "time | spectral"),
+    ("--hold", "simulation", "hold", "scalar", "foh (as lsim) | zoh"),
+    ("--transient", "simulation", "transient", "scalar", "include | discard"),
+    ("--settle-time", "simulation", "settle_time", "scalar", "lead-in discarded, s (2)"),
+    ("--seed", "simulation", "seed", "scalar", "first road seed S (0)"),
+    ("--seeds", "simulation", "seeds", "scalar", "number of roads N: seeds S … S+N−1 (1)"),
+    ("--comfort", "simulation", "comfort", "scalar", "unweighted (paper) | weighted (ISO 2631)"),
+]
+_SINGLE_ROAD = [
+    ("--road-k", "road", "k", "scalar", "eq. 15 class constant K (2)"),
+    ("--iso-class", "road", "iso_class", "scalar", "ISO 8608 class A–H instead of K"),
+    ("--speed", "simulation", "speed", "scalar", "speed, m/s (30)"),
+]
+_DESIGN = [
+    ("--fn", "design", "fn", "list", "natural frequencies f_ns, Hz: 1 1.5 | 1,1.5 | 1:4:7"),
+    ("--xi", "design", "xi", "list", "damping ratios ξ_s (a grid with --fn)"),
+    ("--ks", "design", "ks", "list", "stiffness k_s, N/m (with --bs, replaces --fn/--xi)"),
+    ("--bs", "design", "bs", "list", "damping b_s, N·s/m"),
+]
+_SWEEP_AXES = [
+    ("--fn", "sweep", "fn", "list", "f_ns grid, Hz (0:10:201)"),
+    ("--xi", "sweep", "xi", "list", "ξ_s grid (0.1,0.3,0.5,0.7,0.9)"),
+    ("--speed", "sweep", "speed", "list", "speeds, m/s (30)"),
+    ("--road-k", "sweep", "road_k", "list", "road K values (2)"),
+]
+_OPTIMIZE = [
+    ("--pop", "optimize", "pop", "scalar", "population size (100)"),
+    ("--generations", "optimize", "generations", "scalar", "generations (100)"),
+    ("--ga-seed", "optimize", "ga_seed", "scalar", "seed of the algorithm (0)"),
+    ("--fn-min", "optimize", "fn_min", "scalar", "lower f_ns bound, Hz (1)"),
+    ("--fn-max", "optimize", "fn_max", "scalar", "upper f_ns bound, Hz (4)"),
+    ("--xi-min", "optimize", "xi_min", "scalar", "lower ξ_s bound (0.1)"),
+    ("--xi-max", "optimize", "xi_max", "scalar", "upper ξ_s bound (0.9)"),
+    ("--statistic", "optimize", "statistic", "scalar", "mean | quantile over the road seeds"),
+    ("--quantile", "optimize", "quantile", "scalar", "quantile for --statistic quantile (0.9)"),
+    ("--checkpoint-every", "optimize", "checkpoint_every", "scalar", "generations (10)"),
+]
+
+
+def _dest(flag: str) -> str:
+    return "opt_" + flag.lstrip("-").replace("-", "_")
+
+
+def _add_flags(parser, table) -> None:
+    for flag, _section, _key, kind, help_ in table:
+        if kind == "list":
+            parser.add_argument(flag, dest=_dest(flag), nargs="+", metavar="V", help=help_)
+        else:
+            parser.add_argument(flag, dest=_dest(flag), metavar="V", help=help_)
+
+
+def _parse_number(flag: str, text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise UsageError(f"{flag} = {text!r}: expected a number") from None
+    if not math.isfinite(value):
+        raise UsageError(f"{flag} = {text!r}: expected a finite number")
+    return value
+
+
+def parse_values(flag: str, tokens) -> list[float]:
+    """``["1", "2,3", "0:10:5"]`` → floats. ``a:b:n`` is n points from a to b inclusive."""
+    out: list[float] = []
+    for token in tokens:
+        for part in str(token).split(","):
+            part = part.strip()
+            if not part:
+                raise UsageError(f"{flag} = {token!r}: empty value in list")
+            if ":" in part:
+                pieces = part.split(":")
+                if len(pieces) != 3:
+                    raise UsageError(f"{flag} = {part!r}: a range is start:stop:count")
+                start, stop = (_parse_number(flag, p) for p in pieces[:2])
+                count_f = _parse_number(flag, pieces[2])
+                if count_f != int(count_f) or count_f < 1:
+                    raise UsageError(f"{flag} = {part!r}: the count must be an integer ≥ 1")
+                count = int(count_f)
+                if count > 1 and not stop > start:
+                    raise UsageError(
+                        f"{flag} = {part!r}: empty or reversed range (need start < stop)"
+                    )
+                if count > 10_000_000:
+                    raise UsageError(f"{flag} = {part!r}: at most 10,000,000 points")
+                out.extend(np.linspace(start, stop, count).round(12).tolist())
+            else:
+                out.append(_parse_number(flag, part))
+    return out
+
+
+def _convert(flag: str, text: str, field):
+    if field.kind == "bool":
+        return bool(text)
+    if field.kind == "str":
+        return str(text).upper() if field.choices and all(
+            len(c) <= 1 for c in field.choices) else str(text)
+    value = _parse_number(flag, text)
+    if field.kind == "int":
+        if value != int(value):
+            raise UsageError(f"{flag} = {text!r}: expected an integer")
+        return int(value)
+    return value
+
+
+def _settings(args, tables) -> dict:
+    """Settings from ``--config`` (or the paper's defaults) with the given flags on top."""
+    from qcm_jax import config, scenario
+
+    if getattr(args, "config", None):
+        settings = config.load_scenario(args.config, scenario.SCHEMA)
+    else:
+        settings = scenario.defaults()
+    overrides: dict = {}
+    for table in tables:
+        for flag, section, key, kind, _ in table:
+            raw = getattr(args, _dest(flag), None)
+            if raw is None:
+                continue
+            field = scenario.SCHEMA[section][key]
+            if kind == "list":
+                value = parse_values(flag, raw)
+                if not value:
+                    raise UsageError(f"{flag}: no values given")
+            else:
+                value = _convert(flag, raw, field)
+            overrides.setdefault(section, {})[key] = config.check_value(field, value, flag)
+    if getattr(args, "x64", False):
+        overrides.setdefault("simulation", {})["x64"] = True
+    settings = config.merge(settings, overrides, schema=scenario.SCHEMA)
+    # One road description at a time: --road-k given on the command line beats a file's class.
+    if "k" in overrides.get("road", {}) and "iso_class" not in overrides.get("road", {}):
+        settings["road"]["iso_class"] = ""
+    return settings
+
+
+def _enable_x64(settings) -> np.dtype:
+    import jax
+
+    if settings["simulation"]["x64"]:
+        jax.config.update("jax_enable_x64", True)
+        return np.dtype(np.float64)
+    return np.dtype(np.float32)
+
+
+def _common(parser, *, out: str | None = "DIR") -> None:
+    parser.add_argument("--config", metavar="FILE.toml", help="scenario file; flags override it")
+    parser.add_argument("--x64", action="store_true", help="compute in float64")
+    if out:
+        parser.add_argument("--out", metavar=out, help="write the outputs here")
+        parser.add_argument("--force", action="store_true",
+                            help="allow writing into an existing non-empty --out")
+    parser.add_argument("--progress", action="store_true", default=None,
+                        help="always show the progress bar (default: on a terminal)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar, no table")
+
+
+def _progress_enabled(args):
+    if getattr(args, "quiet", False):
+        return False
+    return True if getattr(args, "progress", None) else None
+
+
+def _scenario_text(settings, scenario) -> str:
+    from qcm_jax.road import road_k
+
+    r = settings["road"]
+    road = f"ISO class {r['iso_class']}" if r["iso_class"] else f"K = {road_k(scenario.road):g}"
+    return (f"{road}, v = {scenario.speed:g} m/s, L = {r['length']:g} m, dt = {scenario.dt:g} s"
+            f", {settings['simulation']['seeds']} road seed(s)")
+
+
+# ---------------------------------------------------------------------------------------------
+# Commands
+# ---------------------------------------------------------------------------------------------
+
+
+def _cmd_simulate(args) -> int:
+    from qcm_jax import io, scenario as sc, tables
+    from qcm_jax.progress import Progress
+    from qcm_jax.road import road_k
+    from qcm_jax.simulate import simulate, validate_scenario
+    from qcm_jax.vehicle import validate_design
+
+    settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN])
+    dtype = _enable_x64(settings)
+    scenario = sc.build_scenario(settings)
+    fn, xi, k_s, b_s = sc.design_grid(settings)
+    seeds = sc.road_seeds(settings)
+    validate_design(k_s, b_s)
+    validate_scenario(scenario, k_s)
+    if args.out:
+        io.check_out_dir(args.out, force=args.force)
+    method = settings["simulation"]["method"]
+    total = len(k_s) * len(seeds)
+    with Progress(total, "simulate", enabled=_progress_enabled(args)) as bar:
+        metrics = simulate(scenario, k_s, b_s, seeds, method=method, dtype=dtype,
+                           on_chunk=bar.update)
+    columns = tables.simulation_columns(
+        metrics, fn, xi, k_s, b_s, seeds, speed=scenario.speed, road_k=road_k(scenario.road),
+        static_force=scenario.vehicle.static_load,
+    )
+    meta = io.run_meta(settings, seeds=seeds.tolist(), command=[PROG, *sys.argv[1:]])
+    meta["command_name"] = "simulate"
+    if args.out:
+        out = io.prepare_out_dir(args.out, force=args.force)
+        io.write_csv(out / "results.csv", columns)
+        io.write_json(out / "results.json", {"results": tables.rows(columns), "meta": meta})
+        io.write_json(out / "meta.json", meta)
+    if args.json:
+        print(json.dumps({"results": tables.rows(columns), "meta": io.to_jsonable(meta)},
+                         allow_nan=False))
+    elif not args.quiet:
+        print(f"# {_scenario_text(settings, scenario)}, method = {method}")
+        print(tables.format_table(columns, ["f_ns", "xi", "k_s", "b_s", "seed", "acc_rms",
+                                            "fdyn_rms", "travel_rms", "safety_margin",
+                                            "comfort", "safe", "status"]))
+        bad = int((columns["status"] != "ok").sum())
+        if bad:
+            print(f"# {bad} of {total} simulations failed (non-finite values)")
+    return 0
+
+
+def _road_ks(settings) -> list[tuple[str, float, str | None]]:
+    """(label, K, class letter) of each road the road command draws."""
+    from qcm_jax.road import k_from_psd, iso_class_psd
+
+    ks = settings["sweep"]["road_k"]
+    letters = settings["road"]["iso_class"]
+    if letters:
+        return [(f"ISO 8608 class {c}", float(k_from_psd(iso_class_psd(c)[1])), c)
+                for c in letters.split(",")]
+    if ks:
+        return [(f"K = {k:g}", float(k), None) for k in ks]
+    return [(f"K = {settings['road']['k']:g}", float(settings["road"]["k"]), None)]
+
+
+def _cmd_road(args) -> int:
+    from qcm_jax import io, scenario as sc
+    from qcm_jax.road import psd_at_n0, road_grid, road_samples, validate_road
+
+    road_flags = [f for f in _SCENARIO_FLAGS if f[1] in ("road", "simulation")]
+    road_flags += [("--speed", "simulation", "speed", "scalar", "")]
+    road_flags += [("--road-k", "sweep", "road_k", "list", "")]
+    if args.opt_iso_class:
+        classes = [c.strip().upper() for t in args.opt_iso_class for c in t.split(",")]
+        bad = [c for c in classes if len(c) != 1 or c not in "ABCDEFGH"]
+        if bad:
+            raise UsageError(f"--iso-class = {bad[0]!r}: expected letters of A–H")
+        args.opt_iso_class = None
+    else:
+        classes = []
+    settings = _settings(args, [road_flags])
+    if classes:
+        settings["road"]["iso_class"] = ",".join(classes)
+    dtype = _enable_x64(settings)
+    roads = _road_ks(settings)
+    seeds = sc.road_seeds(settings)
+    base = sc.build_scenario({**settings, "road": {**settings["road"], "iso_class": ""}})
+    validate_road(base.road, base.speed, base.dt)
+    outputs = [p for p in (args.out, args.plot, args.psd) if p]
+    for path in outputs:
+        p = Path(path)
+        if p.exists() and not args.force:
+            raise UsageError(f"{path}: file exists (use --force to overwrite)")
+        io.check_out_dir(p.parent if str(p.parent) else ".", force=True)
+    n_samples, length = road_grid(base.road, base.speed, base.dt)
+    t = np.arange(n_samples + 1) * base.dt
+    x = t * base.speed
+    columns = {"t": t, "x": x}
+    profiles, psds = [], []
+    for label, k, _letter in roads:
+        spec = base.road._replace(k=k, iso_class=None)
+        h = np.asarray(road_samples(spec, seeds, base.speed, base.dt, dtype=dtype))
+        for j, seed in enumerate(seeds):
+            name = "h" if len(roads) == 1 and len(seeds) == 1 else f"h_k{k:g}_seed{seed}"
+            columns[name] = h[j]
+        profiles.append((label if len(seeds) == 1 else f"{label}, seed {seeds[0]}", x, h[0]))
+        spectrum = np.fft.rfft(h[:, :-1], axis=-1)
+        dx = length / n_samples
+        psd = (2 * np.abs(spectrum) ** 2 * dx / n_samples).mean(0)
+        n = np.fft.rfftfreq(n_samples, dx)
+        keep = (n > 0) & (n <= spec.n_max * 1.0000001)
+        psds.append((label, n[keep], psd[keep], float(psd_at_n0(k))))
+    title = (f"eq. 15 roads, L = {length:.6g} m, n = 1/L … {base.road.n_max:g} cycles/m, "
+             f"seed{'s' if len(seeds) > 1 else ''} {seeds[0]}"
+             + (f"…{seeds[-1]}" if len(seeds) > 1 else ""))
+    if args.out:
+        io.write_csv(args.out, columns)
+    if args.plot or args.psd:
+        from qcm_jax import plots
+
+        if args.plot:
+            io.save_figure(plots.plot_roads(profiles, title=title), args.plot)
+        if args.psd:
+            io.save_figure(plots.plot_road_psd(psds, title=title), args.psd)
+    if not args.quiet and not outputs:
+        for label, _n, _p, gd in psds:
+            h = columns[[c for c in columns if c.startswith("h")][0]]
+            print(f"{label}: G_d(n0) = {gd:.3g} m³, RMS height {np.sqrt(np.mean(h**2)) * 1e3:.3g}"
+                  f" mm over {length:.6g} m")
+    return 0
+
+
+def _cmd_config(args) -> int:
+    from qcm_jax import config, scenario
+
+    settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN, _OPTIMIZE])
+    sys.stdout.write(config.format_scenario(settings, scenario.SCHEMA,
+                                            header="effective settings (qcm-jax config)"))
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
+# Parser and entry point
+# ---------------------------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog=PROG, description="Quarter-car suspension simulation and "
+                     "optimization in JAX (reproduces and extends the paper's study).")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    p = sub.add_parser("simulate", help="RMS comfort and safety of designs on random roads")
+    _add_flags(p, _SCENARIO_FLAGS + _SINGLE_ROAD + _DESIGN)
+    _common(p)
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.set_defaults(handler=_cmd_simulate)
+
+    p = sub.add_parser("road", help="write or plot eq. 15 road profiles")
+    _add_flags(p, [f for f in _SCENARIO_FLAGS if f[1] in ("road", "simulation")])
+    p.add_argument("--speed", dest="opt_speed", metavar="V", help="speed, m/s (30)")
+    p.add_argument("--road-k", dest="opt_road_k", nargs="+", metavar="K",
+                   help="one or more K values (2)")
+    p.add_argument("--iso-class", dest="opt_iso_class", nargs="+", metavar="C",
+                   help="ISO 8608 classes A–H instead of K")
+    _common(p, out="FILE.csv")
+    p.add_argument("--plot", metavar="FILE.png", help="draw the profiles (paper Fig. 5)")
+    p.add_argument("--psd", metavar="FILE.png", help="draw periodograms vs ISO 8608 lines")
+    p.set_defaults(handler=_cmd_road)
+
+    p = sub.add_parser("config", help="print the effective settings as TOML")
+    _add_flags(p, _SCENARIO_FLAGS + _SINGLE_ROAD + _DESIGN + _OPTIMIZE)
+    _common(p, out=None)
+    p.add_argument("--show", action="store_true", help="print the settings (the default)")
+    p.set_defaults(handler=_cmd_config)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Entry point of ``qcm-jax``; returns the exit status."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        args = build_parser().parse_args(argv)
+        return int(args.handler(args) or 0)
+    except ValueError as exc:  # bad input of any kind: one line, exit 2
+        message = " ".join(str(exc).split())
+        print(f"{PROG}: error: {message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+    except OSError as exc:  # disk full, permissions at write time
+        print(f"{PROG}: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
+              file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,96 @@
+"""Result tables: simulation metrics with their coordinates and criteria, as named columns.
+
+One row per simulation (design × road seed), ready for CSV, JSON or the terminal. The
+criteria (comfort label, safety margin R, safe flag) are added here, from the numbers only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qcm_jax import criteria
+
+__all__ = ["simulation_columns", "rows", "format_table"]
+
+
+def simulation_columns(metrics, fn, xi, k_s, b_s, seeds, *, speed, road_k, static_force) -> dict:
+    """Columns of the per-simulation table, each ``(n_seeds · n_designs,)``, seed-major.
+
+    Args:
+        metrics: :class:`~qcm_jax.simulate.Metrics` with fields ``(n_seeds, n_designs)``.
+        fn, xi, k_s, b_s: ``(n_designs,)`` design coordinates (Hz, -, N/m, N·s/m).
+        seeds: ``(n_seeds,)`` road seeds.
+        speed: m/s; road_k: the eq. 15 K actually used; static_force: F_stat in N.
+    """
+    n_seeds, n_designs = np.shape(metrics.acc_rms)
+
+    def per_design(x):
+        return np.tile(np.asarray(x), n_seeds)
+
+    def field(name):
+        return np.asarray(getattr(metrics, name), dtype=np.float64).reshape(-1)
+
+    acc, fdyn = field("acc_rms"), field("fdyn_rms")
+    status = np.asarray(metrics.status).reshape(-1)
+    return {
+        "f_ns": per_design(fn),
+        "xi": per_design(xi),
+        "k_s": per_design(k_s),
+        "b_s": per_design(b_s),
+        "seed": np.repeat(np.asarray(seeds), n_designs),
+        "speed": np.full(acc.shape, float(speed)),
+        "road_k": np.full(acc.shape, float(road_k)),
+        "acc_rms": acc,
+        "fdyn_rms": fdyn,
+        "travel_rms": field("travel_rms"),
+        "fdyn_max": field("fdyn_max"),
+        "liftoff_fraction": field("liftoff_fraction"),
+        "safety_margin": criteria.safety_margin(fdyn, static_force),
+        "comfort": criteria.comfort_label(acc),
+        "safe": criteria.is_safe(fdyn, static_force),
+        "status": np.where(status == 0, "ok", "nonfinite"),
+    }
+
+
+def rows(columns: dict) -> list[dict]:
+    """Columns → a list of JSON-ready dicts (Python scalars, NaN → None)."""
+    names = list(columns)
+    n = len(next(iter(columns.values())))
+    out = []
+    for i in range(n):
+        row = {}
+        for name in names:
+            v = columns[name][i]
+            if isinstance(v, (np.bool_, bool)):
+                v = bool(v)
+            elif isinstance(v, (np.integer,)):
+                v = int(v)
+            elif isinstance(v, (np.floating, float)):
+                v = None if not np.isfinite(v) else float(v)
+            else:
+                v = str(v)
+            row[name] = v
+        out.append(row)
+    return out
+
+
+def format_table(columns: dict, names=None, *, max_rows: int = 40) -> str:
+    """A fixed-width text table of the chosen columns; long tables are cut with a note."""
+    names = names or list(columns)
+    n = len(next(iter(columns.values())))
+    shown = min(n, max_rows)
+
+    def cell(v):
+        if isinstance(v, (np.floating, float)):
+            return "nan" if not np.isfinite(v) else f"{v:.4g}"
+        if isinstance(v, (np.bool_, bool)):
+            return "yes" if v else "no"
+        return str(v)
+
+    body = [[cell(columns[c][i]) for c in names] for i in range(shown)]
+    widths = [max([len(c)] + [len(r[j]) for r in body]) for j, c in enumerate(names)]
+    lines = ["  ".join(c.rjust(w) for c, w in zip(names, widths))]
+    lines += ["  ".join(v.rjust(w) for v, w in zip(r, widths)) for r in body]
+    if n > shown:
+        lines.append(f"... {n - shown} more rows (write them all with --out DIR or --json)")
+    return "\n".join(lines)

@@ -1,0 +1,160 @@
+"""The command line: outputs, JSON shape, and the bad-input contract (exit 2, one line, no file).
+
+Commands run in-process through ``qcm_jax.cli.main`` (fast); one test runs the installed
+console script in a subprocess to check the real entry point.
+"""
+
+import csv
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from qcm_jax.cli import main
+from qcm_jax.road import RoadSpec, road_samples
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_simulate_json_has_documented_keys(capsys):
+    code, out, err = run(capsys, "simulate", "--fn", "1", "1.2", "--xi", "0.2", "--seeds", "2",
+                         "--json")
+    assert code == 0, err
+    doc = json.loads(out)
+    assert len(doc["results"]) == 4
+    keys = {"f_ns", "xi", "k_s", "b_s", "seed", "speed", "road_k", "acc_rms", "fdyn_rms",
+            "travel_rms", "safety_margin", "comfort", "safe"}
+    assert keys <= set(doc["results"][0])
+    assert doc["meta"]["settings"]["simulation"]["seeds"] == 2
+    r = doc["results"][0]
+    assert r["safety_margin"] == pytest.approx(1 - r["fdyn_rms"] / 2500.0)
+    assert {row["seed"] for row in doc["results"]} == {0, 1}
+
+
+def test_simulate_out_writes_csv_and_meta(tmp_path, capsys):
+    out = tmp_path / "run"
+    code, _, err = run(capsys, "simulate", "--fn", "1:2:3", "--xi", "0.2", "--out", str(out))
+    assert code == 0, err
+    rows = list(csv.DictReader(open(out / "results.csv")))
+    assert [float(r["f_ns"]) for r in rows] == [1.0, 1.5, 2.0]
+    meta = json.load(open(out / "meta.json"))
+    assert "jax" in meta["versions"] or "jax" in json.dumps(meta)
+    # A rerun into the same non-empty folder is refused without --force ...
+    code, _, err = run(capsys, "simulate", "--out", str(out))
+    assert code == 2 and "--force" in err
+    # ... and allowed with it.
+    assert run(capsys, "simulate", "--out", str(out), "--force")[0] == 0
+
+
+def test_road_csv_is_the_road_simulate_drives(tmp_path, capsys):
+    path = tmp_path / "road.csv"
+    code, _, err = run(capsys, "road", "--seed", "7", "--speed", "20", "--out", str(path))
+    assert code == 0, err
+    data = np.genfromtxt(path, delimiter=",", names=True)
+    h = np.asarray(road_samples(RoadSpec(), [7], 20.0, 1e-3))[0]
+    np.testing.assert_allclose(data["h"], h, rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(data["x"], data["t"] * 20.0)
+
+
+def test_road_plot_and_psd(tmp_path, capsys):
+    fig, psd = tmp_path / "roads.png", tmp_path / "psd.png"
+    code, _, err = run(capsys, "road", "--road-k", "2", "3", "4", "5", "--plot", str(fig),
+                       "--psd", str(psd))
+    assert code == 0, err
+    assert fig.stat().st_size > 10_000 and psd.stat().st_size > 10_000
+
+
+def test_config_show_round_trips(tmp_path, capsys):
+    code, out, _ = run(capsys, "config", "--show", "--speed", "40", "--road-k", "3")
+    assert code == 0
+    path = tmp_path / "s.toml"
+    path.write_text(out)
+    code, out2, _ = run(capsys, "config", "--config", str(path))
+    assert code == 0 and "speed = 40.0" in out2 and "k = 3.0" in out2
+
+
+def test_config_file_is_used_and_flags_override(tmp_path, capsys):
+    path = tmp_path / "s.toml"
+    path.write_text("[simulation]\nspeed = 40.0\nseeds = 2\n")
+    code, out, _ = run(capsys, "simulate", "--config", str(path), "--seeds", "1", "--json")
+    doc = json.loads(out)
+    assert code == 0 and len(doc["results"]) == 1 and doc["results"][0]["speed"] == 40.0
+
+
+BAD = [
+    ["simulate", "--speed", "-3"],
+    ["simulate", "--speed"],
+    ["simulate", "--speed", "fast"],
+    ["simulate", "--speed", "nan"],
+    ["simulate", "--length", "0"],
+    ["simulate", "--dt", "0"],
+    ["simulate", "--dt", "0.01"],
+    ["simulate", "--fn", "1,a"],
+    ["simulate", "--fn", "3:1:4"],
+    ["simulate", "--fn", "1:3:0"],
+    ["simulate", "--xi", "0"],
+    ["simulate", "--xi", "-0.1"],
+    ["simulate", "--ks", "1000"],
+    ["simulate", "--seeds", "0"],
+    ["simulate", "--seeds", "1.5"],
+    ["simulate", "--seed", "-1"],
+    ["simulate", "--sprung-mass", "0"],
+    ["simulate", "--tyre-stiffness", "-1"],
+    ["simulate", "--iso-class", "Q"],
+    ["simulate", "--method", "fourier"],
+    ["simulate", "--transient", "skip"],
+    ["simulate", "--bogus"],
+    ["simulate", "--config", "/no/such/file.toml"],
+    ["road", "--speed", "0"],
+    ["road", "--iso-class", "Z"],
+    ["road", "--road-k", "x"],
+    ["config", "--dt", "-1"],
+    ["nonsense"],
+    [],
+]
+
+
+@pytest.mark.parametrize("argv", BAD, ids=lambda a: " ".join(a) or "empty")
+def test_bad_input_exit_2_one_line_no_file(argv, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    out_dir = tmp_path / "out"
+    extra = ["--out", str(out_dir)] if argv and argv[0] in ("simulate",) else []
+    code, out, err = run(capsys, *argv, *extra)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("qcm-jax: error:")
+    assert "Traceback" not in err
+    assert not out_dir.exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_config_key_names_file_line_and_suggestion(tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text("[simulation]\nsped = 40.0\n")
+    code, _, err = run(capsys, "simulate", "--config", str(path))
+    assert code == 2
+    assert "bad.toml:2" in err and "did you mean 'speed'" in err
+
+
+def test_unwritable_out_is_refused_before_computing(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    code, _, err = run(capsys, "simulate", "--out", str(blocker / "sub"))
+    assert code == 2 and len(err.strip().splitlines()) == 1
+
+
+def test_console_script_runs():
+    exe = os.path.join(os.path.dirname(sys.executable), "qcm-jax")
+    cmd = [exe] if os.path.exists(exe) else [sys.executable, "-m", "qcm_jax"]
+    proc = subprocess.run([*cmd, "simulate", "--speed", "-1"], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "speed" in proc.stderr
