@@ -349,6 +349,161 @@ def _cmd_road(args) -> int:
     return 0
 
 
+def _class_ks(args) -> list[float] | None:
+    """``--iso-class`` letters (a list) as K values (the classes' geometric means)."""
+    from qcm_jax.road import iso_class_psd, k_from_psd
+
+    if not getattr(args, "opt_iso_class", None):
+        return None
+    letters = [c.strip().upper() for t in args.opt_iso_class for c in t.split(",")]
+    bad = [c for c in letters if len(c) != 1 or c not in "ABCDEFGH"]
+    if bad:
+        raise UsageError(f"--iso-class = {bad[0]!r}: expected letters of A–H")
+    args.opt_iso_class = None
+    return [float(k_from_psd(iso_class_psd(c)[1])) for c in letters]
+
+
+def _cmd_sweep(args) -> int:
+    from qcm_jax import io, scenario as sc
+    from qcm_jax.progress import Progress
+    from qcm_jax.sweep import check_grid_size, run_sweep, summary_columns, to_npz_arrays
+    from qcm_jax.tables import format_table
+
+    class_ks = _class_ks(args)
+    settings = _settings(args, [_SCENARIO_FLAGS, _SWEEP_AXES])
+    if class_ks:
+        settings["sweep"]["road_k"] = class_ks
+    dtype = _enable_x64(settings)
+    scenario = sc.build_scenario(settings)
+    sw = settings["sweep"]
+    seeds = sc.road_seeds(settings)
+    n_total = (len(sw["speed"]) or 1) * (len(sw["road_k"]) or 1) * len(seeds) * len(sw["fn"]) \
+        * len(sw["xi"])
+    check_grid_size(n_total, len(seeds))
+    if args.out:
+        io.check_out_dir(args.out, force=args.force)
+    with Progress(n_total, "sweep", enabled=_progress_enabled(args)) as bar:
+        result = run_sweep(scenario, sw["fn"], sw["xi"], seeds, speeds=sw["speed"] or None,
+                           road_ks=sw["road_k"] or None,
+                           method=settings["simulation"]["method"], dtype=dtype,
+                           on_chunk=bar.update)
+    columns = summary_columns(result)
+    failed = int((result.status != 0).sum())
+    if args.out:
+        out = io.prepare_out_dir(args.out, force=args.force)
+        io.write_csv(out / "sweep.csv", columns)
+        io.write_npz(out / "sweep.npz", **to_npz_arrays(result))
+        meta = io.run_meta(settings, seeds=seeds.tolist(), command=[PROG, *sys.argv[1:]])
+        meta["command_name"] = "sweep"
+        meta["failed_simulations"] = failed
+        if not args.no_figures:
+            _sweep_figures(out, result, settings)
+        io.write_json(out / "meta.json", meta)
+    if not args.quiet:
+        print(f"# sweep: {n_total:,} simulations, {failed} failed; "
+              f"{_scenario_text(settings, scenario)}")
+        print(format_table(columns, ["f_ns", "xi", "speed", "road_k", "acc_rms_mean",
+                                     "acc_rms_std", "fdyn_rms_mean", "fdyn_rms_std"],
+                           max_rows=20, more="all in sweep.csv" if args.out else "use --out DIR"))
+    return 0
+
+
+def _sweep_figures(out, result, settings) -> None:
+    """fig6/fig7 curves (≤ 8 ξ values) and design-space maps (≥ 5 × 5 grids) per cell."""
+    from qcm_jax import io, plots
+    from qcm_jax.sweep import summarize
+
+    speeds, ks = result.coords["speed"], result.coords["road_k"]
+    fn, xi = result.coords["f_ns"], result.coords["xi"]
+    n_seed = len(result.coords["seed"])
+    for i, v in enumerate(speeds):
+        for j, k in enumerate(ks):
+            suffix = "" if len(speeds) * len(ks) == 1 else f"_v{v:g}_k{k:g}"
+            title = (f"K = {k:g}, v = {v:g} m/s, L = {settings['road']['length']:g} m, "
+                     f"{n_seed} road seed{'s' if n_seed > 1 else ''}")
+            stats = {m: summarize(result.values[m][i, j], axis=0)
+                     for m in ("acc_rms", "fdyn_rms")}
+            if len(xi) <= 8 and len(fn) >= 2:
+                for metric, name, fig_no in (("acc", "acc_rms", 6), ("fdyn", "fdyn_rms", 7)):
+                    band = n_seed > 1
+                    fig = plots.plot_metric_vs_fn(
+                        fn, xi, stats[name]["mean"].T,
+                        lo=stats[name]["p05"].T if band else None,
+                        hi=stats[name]["p95"].T if band else None,
+                        metric=metric, title=f"Fig. {fig_no}: {title}",
+                    )
+                    label = "acc" if metric == "acc" else "fdyn"
+                    io.save_figure(fig, out / f"fig{fig_no}_{label}_vs_fn{suffix}.png")
+            if len(fn) >= 5 and len(xi) >= 5:
+                fig = plots.plot_design_maps(fn, xi, stats["acc_rms"]["mean"],
+                                             stats["fdyn_rms"]["mean"],
+                                             title=f"design space (seed mean): {title}")
+                io.save_figure(fig, out / f"design_maps{suffix}.png")
+
+
+def _one_design(settings):
+    from qcm_jax import scenario as sc
+
+    fn, xi, k_s, b_s = sc.design_grid(settings)
+    return fn, xi, k_s, b_s
+
+
+def _cmd_wheel_load(args) -> int:
+    from qcm_jax import io, plots, scenario as sc
+    from qcm_jax.simulate import trajectories, validate_scenario
+    from qcm_jax.vehicle import validate_design
+
+    settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN])
+    dtype = _enable_x64(settings)
+    scenario = sc.build_scenario(settings)
+    fn, xi, k_s, b_s = _one_design(settings)
+    if len(k_s) != 1:
+        raise UsageError(f"wheel-load: draws one design, got {len(k_s)} (give one --fn/--xi)")
+    validate_design(k_s, b_s)
+    validate_scenario(scenario, k_s)
+    p = Path(args.plot)
+    if p.exists() and not args.force:
+        raise UsageError(f"{args.plot}: file exists (use --force to overwrite)")
+    io.check_out_dir(p.parent if str(p.parent) else ".", force=True)
+    seed = int(sc.road_seeds(settings)[0])
+    t, _h, y = trajectories(scenario, k_s, b_s, [seed], dtype=dtype)
+    title = (f"Fig. 1: f_ns = {fn[0]:.3g} Hz, ξ_s = {xi[0]:.3g} (k_s = {k_s[0]:.0f} N/m, "
+             f"b_s = {b_s[0]:.0f} N·s/m); {_scenario_text(settings, scenario)}, seed {seed}")
+    io.save_figure(plots.plot_wheel_load(t, y[0, 0, :, 1], scenario.vehicle.static_load,
+                                         title=title), p)
+    return 0
+
+
+def _cmd_response(args) -> int:
+    from qcm_jax import io, plots, scenario as sc
+    from qcm_jax.vehicle import mode_frequencies_hz, transfer_functions, validate_design
+    from qcm_jax.weighting import wk_response
+
+    settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN])
+    scenario = sc.build_scenario(settings)
+    fn, xi, k_s, b_s = _one_design(settings)
+    validate_design(k_s, b_s)
+    p = Path(args.plot)
+    if p.exists() and not args.force:
+        raise UsageError(f"{args.plot}: file exists (use --force to overwrite)")
+    io.check_out_dir(p.parent if str(p.parent) else ".", force=True)
+    f = np.logspace(-1, 2, 1200)
+    responses, modes = [], []
+    weighted = settings["simulation"]["comfort"] == "weighted"
+    for i in range(len(k_s)):
+        h_acc, h_fdyn, _ = transfer_functions(scenario.vehicle, k_s[i], b_s[i], 2j * np.pi * f)
+        if weighted:
+            h_acc = h_acc * np.asarray(wk_response(f))
+        label = f"f_ns = {fn[i]:.3g} Hz, ξ_s = {xi[i]:.3g}"
+        responses.append((label, np.abs(h_acc), np.abs(h_fdyn)))
+        bounce, hop = mode_frequencies_hz(scenario.vehicle, k_s[i])
+        modes.append((label, float(bounce), float(hop)))
+    title = ("frequency response per unit road displacement"
+             + (" (z̈_s W_k-weighted)" if weighted else ""))
+    io.save_figure(plots.plot_frequency_response(f, responses, modes=modes, title=title), p)
+    return 0
+
+
 def _cmd_config(args) -> int:
     from qcm_jax import config, scenario
 
@@ -386,6 +541,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="FILE.png", help="draw the profiles (paper Fig. 5)")
     p.add_argument("--psd", metavar="FILE.png", help="draw periodograms vs ISO 8608 lines")
     p.set_defaults(handler=_cmd_road)
+
+    p = sub.add_parser("sweep", help="grids of designs × speeds × roads over many road seeds")
+    _add_flags(p, _SCENARIO_FLAGS + _SWEEP_AXES)
+    p.add_argument("--iso-class", dest="opt_iso_class", nargs="+", metavar="C",
+                   help="ISO 8608 classes instead of --road-k")
+    _common(p)
+    p.add_argument("--no-figures", action="store_true", help="skip all figures")
+    p.set_defaults(handler=_cmd_sweep)
+
+    for name, handler, help_ in (
+        ("wheel-load", _cmd_wheel_load, "draw F_wheel(t) of one design (paper Fig. 1)"),
+        ("response", _cmd_response, "draw |H| of acceleration and tyre force vs frequency"),
+    ):
+        p = sub.add_parser(name, help=help_)
+        _add_flags(p, _SCENARIO_FLAGS + _SINGLE_ROAD + _DESIGN)
+        _common(p, out=None)
+        p.add_argument("--plot", metavar="FILE.png", required=True, help="the figure to write")
+        p.add_argument("--force", action="store_true", help="overwrite an existing figure")
+        p.set_defaults(handler=handler)
 
     p = sub.add_parser("config", help="print the effective settings as TOML")
     _add_flags(p, _SCENARIO_FLAGS + _SINGLE_ROAD + _DESIGN + _OPTIMIZE)

@@ -74,7 +74,8 @@ def rows(columns: dict) -> list[dict]:
     return out
 
 
-def format_table(columns: dict, names=None, *, max_rows: int = 40) -> str:
+def format_table(columns: dict, names=None, *, max_rows: int = 40,
+                 more: str = "write them all with --out DIR or --json") -> str:
     """A fixed-width text table of the chosen columns; long tables are cut with a note."""
     names = names or list(columns)
     n = len(next(iter(columns.values())))
@@ -92,5 +93,5 @@ def format_table(columns: dict, names=None, *, max_rows: int = 40) -> str:
     lines = ["  ".join(c.rjust(w) for c, w in zip(names, widths))]
     lines += ["  ".join(v.rjust(w) for v, w in zip(r, widths)) for r in body]
     if n > shown:
-        lines.append(f"... {n - shown} more rows (write them all with --out DIR or --json)")
+        lines.append(f"... {n - shown} more rows ({more})")
     return "\n".join(lines)
