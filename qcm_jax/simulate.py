@@ -48,6 +48,9 @@ __all__ = [
     "validate_scenario",
     "n_steps",
     "check_dtype",
+    "batch_metrics",
+    "drive",
+    "settle_steps",
 ]
 
 STATUS_OK = 0
@@ -229,6 +232,24 @@ def _advance(coef: _Coefficients, xi, u):
 @partial(jax.jit, static_argnames=("scenario", "n_settle", "dtype", "unroll"))
 def _run_batch(k_s, b_s, roads, *, scenario, n_settle, dtype, unroll):
     """Metrics for ``roads (n_roads, T)`` × designs ``(n_designs,)``; fields ``(R, D)``."""
+    return batch_metrics(scenario, k_s, b_s, roads, n_settle=n_settle, dtype=dtype,
+                         unroll=unroll)
+
+
+def batch_metrics(scenario: Scenario, k_s, b_s, roads, *, n_settle: int = 0,
+                  dtype=np.float32, unroll: int = 1) -> Metrics:
+    """The kernel as a pure, traceable function (the optimizer calls it inside its own jit).
+
+    Args:
+        scenario: static settings.
+        k_s, b_s: ``(n_designs,)`` traced arrays, N/m and N·s/m (differentiable).
+        roads: ``(n_roads, T_in)`` input sequences from :func:`drive`.
+        n_settle: leading samples that advance the state but are not measured.
+
+    Returns:
+        :class:`Metrics` with fields ``(n_roads, n_designs)``.
+    """
+    dtype = np.dtype(dtype)
     coef = _coefficients(scenario, k_s, b_s, dtype)
     roads = roads.astype(dtype)
     n_roads, n_t = roads.shape
@@ -261,13 +282,14 @@ def _run_batch(k_s, b_s, roads, *, scenario, n_settle, dtype, unroll):
     return Metrics(acc, fdyn, travel, fmax, lift / count, status)
 
 
-def _settle_steps(scenario: Scenario) -> int:
+def settle_steps(scenario: Scenario) -> int:
+    """Samples of lead-in that are simulated but not measured (0 for ``include``)."""
     if scenario.transient == "include":
         return 0
     return int(round(scenario.settle_time / scenario.dt))
 
 
-def _drive(scenario: Scenario, roads):
+def drive(scenario: Scenario, roads):
     """The input sequence each simulation sees, ``(n_roads, T_in)``.
 
     ``include``: the road from x = 0 to x = L' (M + 1 samples, the paper's ``t = 0:dt:L/v``),
@@ -276,7 +298,7 @@ def _drive(scenario: Scenario, roads):
     statistics cover exactly one period, samples 0 … M−1. Over a whole period the cross terms of
     the harmonics cancel, which is why this steady state matches the spectral method.
     """
-    n_settle = _settle_steps(scenario)
+    n_settle = settle_steps(scenario)
     if scenario.transient == "include":
         return roads
     period = roads.shape[-1] - 1
@@ -342,11 +364,11 @@ def simulate(
         from qcm_jax.spectral import spectral_metrics
 
         return spectral_metrics(scenario, k_s, b_s, seeds, dtype=dtype, max_batch=max_batch)
-    roads = _drive(scenario, road_lib.road_samples(
+    roads = drive(scenario, road_lib.road_samples(
         scenario.road, seeds, scenario.speed, scenario.dt, dtype=dtype))
     return _chunked(
         lambda ks, bs, rd: _run_batch(
-            ks, bs, rd, scenario=scenario, n_settle=_settle_steps(scenario), dtype=dtype,
+            ks, bs, rd, scenario=scenario, n_settle=settle_steps(scenario), dtype=dtype,
             unroll=int(unroll),
         ),
         k_s.astype(dtype),
