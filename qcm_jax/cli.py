@@ -197,9 +197,58 @@ def _common(parser, *, out: str | None = "DIR") -> None:
         parser.add_argument("--out", metavar=out, help="write the outputs here")
         parser.add_argument("--force", action="store_true",
                             help="allow writing into an existing non-empty --out")
+    group = parser.add_argument_group("devices and processes (JAX's distributed runtime)")
+    group.add_argument("--devices", metavar="N",
+                       help="split the CPU into N XLA devices (default: one per core; env "
+                            "QCM_JAX_DEVICES); results do not depend on it")
+    group.add_argument("--coordinator", metavar="HOST:PORT",
+                       help="start jax.distributed with this coordinator (process 0's address)")
+    group.add_argument("--num-processes", metavar="P", help="number of processes")
+    group.add_argument("--process-id", metavar="I", help="this process's id in [0, P)")
     parser.add_argument("--progress", action="store_true", default=None,
                         help="always show the progress bar (default: on a terminal)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no table")
+
+
+def _whole(flag: str, text, minimum: int) -> int | None:
+    if text is None:
+        return None
+    value = _parse_number(flag, text)
+    if value != int(value) or value < minimum:
+        raise UsageError(f"{flag} = {text!r}: expected a whole number ≥ {minimum}")
+    return int(value)
+
+
+def _setup_runtime(args) -> None:
+    """Devices and processes, before JAX computes anything (see :mod:`qcm_jax.distributed`)."""
+    import os
+
+    from qcm_jax import distributed
+
+    n_proc = _whole("--num-processes", getattr(args, "num_processes", None), 1)
+    pid = _whole("--process-id", getattr(args, "process_id", None), 0)
+    coordinator = getattr(args, "coordinator", None)
+    if n_proc is not None and pid is not None and pid >= n_proc:
+        raise UsageError(f"--process-id = {pid}: must be in [0, {n_proc}) for {n_proc} processes")
+    if (n_proc is not None or pid is not None) and coordinator is None:
+        raise UsageError("--num-processes/--process-id: need --coordinator HOST:PORT too")
+    devices = _whole("--devices", getattr(args, "devices", None), 1)
+    if devices is None:
+        devices = distributed.devices_from_env()
+    if devices is not None:
+        distributed.use_cpu_devices(devices)
+    elif not distributed.backend_started():
+        distributed.use_cpu_devices(len(os.sched_getaffinity(0)))  # one device per core
+    if coordinator is not None:
+        if n_proc is None or pid is None:
+            raise UsageError("--coordinator: needs --num-processes and --process-id")
+        distributed.initialize(coordinator, n_proc, pid)
+
+
+def _writer() -> bool:
+    from qcm_jax import distributed
+
+    return distributed.is_writer()
 
 
 def _progress_enabled(args):
@@ -236,7 +285,7 @@ def _cmd_simulate(args) -> int:
     seeds = sc.road_seeds(settings)
     validate_design(k_s, b_s)
     validate_scenario(scenario, k_s)
-    if args.out:
+    if args.out and _writer():
         io.check_out_dir(args.out, force=args.force)
     method = settings["simulation"]["method"]
     total = len(k_s) * len(seeds)
@@ -249,11 +298,13 @@ def _cmd_simulate(args) -> int:
     )
     meta = io.run_meta(settings, seeds=seeds.tolist(), command=[PROG, *sys.argv[1:]])
     meta["command_name"] = "simulate"
-    if args.out:
+    if args.out and _writer():
         out = io.prepare_out_dir(args.out, force=args.force)
         io.write_csv(out / "results.csv", columns)
         io.write_json(out / "results.json", {"results": tables.rows(columns), "meta": meta})
         io.write_json(out / "meta.json", meta)
+    if not _writer():
+        return 0
     if args.json:
         print(json.dumps({"results": tables.rows(columns), "meta": io.to_jsonable(meta)},
                          allow_nan=False))
@@ -380,7 +431,7 @@ def _cmd_sweep(args) -> int:
     n_total = (len(sw["speed"]) or 1) * (len(sw["road_k"]) or 1) * len(seeds) * len(sw["fn"]) \
         * len(sw["xi"])
     check_grid_size(n_total, len(seeds))
-    if args.out:
+    if args.out and _writer():
         io.check_out_dir(args.out, force=args.force)
     with Progress(n_total, "sweep", enabled=_progress_enabled(args)) as bar:
         result = run_sweep(scenario, sw["fn"], sw["xi"], seeds, speeds=sw["speed"] or None,
@@ -389,7 +440,7 @@ def _cmd_sweep(args) -> int:
                            on_chunk=bar.update)
     columns = summary_columns(result)
     failed = int((result.status != 0).sum())
-    if args.out:
+    if args.out and _writer():
         out = io.prepare_out_dir(args.out, force=args.force)
         io.write_csv(out / "sweep.csv", columns)
         io.write_npz(out / "sweep.npz", **to_npz_arrays(result))
@@ -399,7 +450,7 @@ def _cmd_sweep(args) -> int:
         if not args.no_figures:
             _sweep_figures(out, result, settings)
         io.write_json(out / "meta.json", meta)
-    if not args.quiet:
+    if not args.quiet and _writer():
         print(f"# sweep: {n_total:,} simulations, {failed} failed; "
               f"{_scenario_text(settings, scenario)}")
         print(format_table(columns, ["f_ns", "xi", "speed", "road_k", "acc_rms_mean",
@@ -574,6 +625,8 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         args = build_parser().parse_args(argv)
+        if args.command != "config":
+            _setup_runtime(args)
         return int(args.handler(args) or 0)
     except ValueError as exc:  # bad input of any kind: one line, exit 2
         message = " ".join(str(exc).split())

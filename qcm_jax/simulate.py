@@ -17,6 +17,7 @@ and y_k = C ξ_k + (C B_1 + D) u_k: one input sample per step, the same arithmet
 
 from __future__ import annotations
 
+import functools
 import math
 from functools import partial
 from typing import NamedTuple
@@ -25,7 +26,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
+from jax.sharding import NamedSharding, PartitionSpec
 
+from qcm_jax import distributed
 from qcm_jax import road as road_lib
 from qcm_jax import weighting
 from qcm_jax.discretize import HOLDS, discretize
@@ -58,7 +61,9 @@ STATUS_NONFINITE = 1
 TRANSIENTS = ("include", "discard")
 COMFORTS = ("unweighted", "weighted")
 METHODS = ("time", "spectral")
-DEFAULT_MAX_BATCH = 1 << 16
+# Simulations per device in one compiled call: small enough that the carry (≈ 9 arrays) stays
+# in a core's L2 cache, large enough to hide the per-step overhead (measured: ~2k–4k best).
+MAX_BATCH_PER_DEVICE = 4096
 
 
 class Scenario(NamedTuple):
@@ -322,10 +327,11 @@ def simulate(
     *,
     method: str = "time",
     dtype=jnp.float32,
-    max_batch: int = DEFAULT_MAX_BATCH,
+    max_batch: int | None = None,
     unroll: int = 1,
     validate: bool = True,
     on_chunk=None,
+    devices=None,
 ) -> Metrics:
     """RMS metrics of every design driven over every road seed.
 
@@ -337,14 +343,17 @@ def simulate(
         method: ``"time"`` (exact discrete-time simulation) or ``"spectral"`` (periodic steady
             state from the transfer functions, :mod:`qcm_jax.spectral`).
         dtype: float32 (default) or float64 (needs ``jax_enable_x64``).
-        max_batch: most simulations run in one compiled call; larger grids are chunked (a
-            result never depends on the chunking).
+        max_batch: most simulations run in one compiled call (default 4,096 per device);
+            larger grids are chunked (a result never depends on the chunking).
         unroll: ``lax.scan`` unroll factor (performance only).
         validate: check the inputs (``ValueError`` naming the parameter) before tracing.
         on_chunk: optional ``callback(n_simulations_done_in_chunk)`` (progress bars).
+        devices: devices to split the design axis over; default every device JAX has (all
+            processes'), see :mod:`qcm_jax.distributed`. Results do not depend on it.
 
     Returns:
-        :class:`Metrics`, each field ``(n_seeds, n_designs)``.
+        :class:`Metrics` of numpy arrays, each field ``(n_seeds, n_designs)``.
+
     """
     dtype = check_dtype(dtype)
     k_s = np.atleast_1d(np.asarray(k_s, dtype=np.float64))
@@ -358,7 +367,7 @@ def simulate(
         validate_scenario(scenario, k_s)
         if method not in METHODS:
             raise ValueError(f"method = {method!r}: expected time or spectral")
-        if int(max_batch) < 1:
+        if max_batch is not None and int(max_batch) < 1:
             raise ValueError(f"max_batch = {max_batch}: must be ≥ 1")
     if method == "spectral":
         from qcm_jax.spectral import spectral_metrics
@@ -366,17 +375,16 @@ def simulate(
         return spectral_metrics(scenario, k_s, b_s, seeds, dtype=dtype, max_batch=max_batch)
     roads = drive(scenario, road_lib.road_samples(
         scenario.road, seeds, scenario.speed, scenario.dt, dtype=dtype))
-    return _chunked(
-        lambda ks, bs, rd: _run_batch(
-            ks, bs, rd, scenario=scenario, n_settle=settle_steps(scenario), dtype=dtype,
-            unroll=int(unroll),
-        ),
-        k_s.astype(dtype),
-        b_s.astype(dtype),
-        roads,
-        max_batch,
-        on_chunk,
-    )
+    mesh = distributed.batch_mesh(devices)
+    if max_batch is None:
+        max_batch = MAX_BATCH_PER_DEVICE * (1 if mesh is None else mesh.size)
+    if mesh is None:
+        def run(ks, bs, rd):
+            return _run_batch(ks, bs, rd, scenario=scenario, n_settle=settle_steps(scenario),
+                              dtype=dtype, unroll=int(unroll))
+    else:
+        run = _sharded_runner(scenario, settle_steps(scenario), dtype, int(unroll), mesh)
+    return _chunked(run, k_s.astype(dtype), b_s.astype(dtype), roads, max_batch, on_chunk, mesh)
 
 
 def _validate_seeds(seeds: np.ndarray) -> None:
@@ -388,7 +396,22 @@ def _validate_seeds(seeds: np.ndarray) -> None:
         raise ValueError(f"seed = {seeds[(seeds < 0) | (seeds >= 2**32)][0]}: must be in [0, 2³²)")
 
 
-def _chunked(run, k_s, b_s, roads, max_batch: int, on_chunk=None) -> Metrics:
+@functools.lru_cache(maxsize=64)
+def _sharded_runner(scenario, n_settle, dtype, unroll, mesh):
+    """``_run_batch`` with the design axis split over ``mesh`` (roads replicated)."""
+    designs = NamedSharding(mesh, PartitionSpec(distributed.AXIS))
+    replicated = NamedSharding(mesh, PartitionSpec())
+    out = NamedSharding(mesh, PartitionSpec(None, distributed.AXIS))
+
+    def run(k_s, b_s, roads):
+        return batch_metrics(scenario, k_s, b_s, roads, n_settle=n_settle, dtype=dtype,
+                             unroll=unroll)
+
+    return jax.jit(run, in_shardings=(designs, designs, replicated),
+                   out_shardings=Metrics(*([out] * len(Metrics._fields))))
+
+
+def _chunked(run, k_s, b_s, roads, max_batch: int, on_chunk=None, mesh=None) -> Metrics:
     """Apply ``run`` over (road, design) chunks of at most ``max_batch`` simulations.
 
     Every chunk has the same shape (the last is padded and trimmed), so one compilation serves
@@ -400,6 +423,10 @@ def _chunked(run, k_s, b_s, roads, max_batch: int, on_chunk=None) -> Metrics:
     # simulation's arithmetic the same whatever the batch.
     road_chunk = max(2, min(n_roads, max_batch))
     design_chunk = max(2, min(n_designs, max_batch // road_chunk))
+    if mesh is not None:  # every device gets the same number (≥ 2) of designs
+        per_device = 2 * mesh.size
+        design_chunk = -(-design_chunk // per_device) * per_device
+        k_s, b_s, roads = np.asarray(k_s), np.asarray(b_s), np.asarray(roads)
     rows = []
     for r0 in range(0, n_roads, road_chunk):
         rd = _pad(roads[r0 : r0 + road_chunk], road_chunk)
@@ -407,15 +434,18 @@ def _chunked(run, k_s, b_s, roads, max_batch: int, on_chunk=None) -> Metrics:
         for d0 in range(0, n_designs, design_chunk):
             ks = _pad(k_s[d0 : d0 + design_chunk], design_chunk)
             bs = _pad(b_s[d0 : d0 + design_chunk], design_chunk)
-            out = run(ks, bs, rd)
+            if mesh is not None:
+                spec = PartitionSpec(distributed.AXIS)
+                ks, bs = (distributed.to_global(np.asarray(a), mesh, spec) for a in (ks, bs))
+                rd = distributed.to_global(np.asarray(rd), mesh, PartitionSpec())
+            out = [distributed.to_host(f) for f in run(ks, bs, rd)]
             n_r = min(road_chunk, n_roads - r0)
             n_d = min(design_chunk, n_designs - d0)
             cols.append(Metrics(*(f[:n_r, :n_d] for f in out)))
             if on_chunk is not None:
-                jax.block_until_ready(out)
                 on_chunk(n_r * n_d)
-        rows.append(Metrics(*(jnp.concatenate(c, axis=1) for c in zip(*cols))))
-    return Metrics(*(jnp.concatenate(r, axis=0) for r in zip(*rows)))
+        rows.append(Metrics(*(np.concatenate(c, axis=1) for c in zip(*cols))))
+    return Metrics(*(np.concatenate(r, axis=0) for r in zip(*rows)))
 
 
 @partial(jax.jit, static_argnames=("scenario", "dtype"))

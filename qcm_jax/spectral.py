@@ -64,7 +64,7 @@ def spectral_rms(k_s, b_s, freqs_hz, amplitudes, *, vehicle, weighted: bool = Fa
     return rms(h_acc), rms(h_fdyn), rms(h_travel)
 
 
-def spectral_metrics(scenario, k_s, b_s, seeds, *, dtype=jnp.float32, max_batch=1 << 16):
+def spectral_metrics(scenario, k_s, b_s, seeds, *, dtype=jnp.float32, max_batch=None):
     """:class:`~qcm_jax.simulate.Metrics` by the spectral method, ``(n_seeds, n_designs)``.
 
     The values repeat along the seed axis (the steady state does not depend on the phases);
@@ -75,7 +75,7 @@ def spectral_metrics(scenario, k_s, b_s, seeds, *, dtype=jnp.float32, max_batch=
     freqs, amps = harmonic_frequencies_hz(scenario)
     f = jnp.asarray(freqs, dtype)
     a = jnp.asarray(amps, dtype)
-    chunk = max(1, int(max_batch))
+    chunk = 1 << 16 if max_batch is None else max(1, int(max_batch))
     parts = []
     for d0 in range(0, len(k_s), chunk):
         parts.append(

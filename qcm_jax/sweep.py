@@ -86,7 +86,8 @@ def run_sweep(
     road_ks=None,
     method: str = "time",
     dtype=np.float32,
-    max_batch: int = 1 << 16,
+    max_batch: int | None = None,
+    devices=None,
     on_chunk=None,
 ) -> SweepResult:
     """Simulate the grid speeds × road_ks × seeds × fn_hz × xi.
@@ -98,7 +99,7 @@ def run_sweep(
         xi: ``(n_xi,)`` damping ratios > 0.
         seeds: ``(n_seed,)`` road seeds.
         speeds: ``(n_speed,)`` m/s. road_ks: ``(n_k,)`` eq. 15 K values.
-        method, dtype, max_batch, on_chunk: as :func:`qcm_jax.simulate.simulate`.
+        method, dtype, max_batch, on_chunk, devices: as :func:`qcm_jax.simulate.simulate`.
 
     Returns:
         :class:`SweepResult`.
@@ -137,7 +138,8 @@ def run_sweep(
     for idx, cell in enumerate(cells):
         i, j = divmod(idx, road_ks.size)
         m = simulate(cell, k_s.ravel(), b_s.ravel(), seeds, method=method, dtype=dtype,
-                     max_batch=max_batch, on_chunk=on_chunk, validate=False)
+                     max_batch=max_batch, on_chunk=on_chunk, validate=False,
+                     devices=devices)
         st = np.asarray(m.status).reshape(shape[2:])
         status[i, j] = st
         for name in METRICS:
