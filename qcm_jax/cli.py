@@ -199,8 +199,8 @@ def _common(parser, *, out: str | None = "DIR") -> None:
                             help="allow writing into an existing non-empty --out")
     group = parser.add_argument_group("devices and processes (JAX's distributed runtime)")
     group.add_argument("--devices", metavar="N",
-                       help="split the CPU into N XLA devices (default: one per core; env "
-                            "QCM_JAX_DEVICES); results do not depend on it")
+                       help="split the CPU into N XLA devices (default 1; env QCM_JAX_DEVICES);"
+                            " results do not depend on it. See README: on CPU prefer processes")
     group.add_argument("--coordinator", metavar="HOST:PORT",
                        help="start jax.distributed with this coordinator (process 0's address)")
     group.add_argument("--num-processes", metavar="P", help="number of processes")
@@ -221,8 +221,6 @@ def _whole(flag: str, text, minimum: int) -> int | None:
 
 def _setup_runtime(args) -> None:
     """Devices and processes, before JAX computes anything (see :mod:`qcm_jax.distributed`)."""
-    import os
-
     from qcm_jax import distributed
 
     n_proc = _whole("--num-processes", getattr(args, "num_processes", None), 1)
@@ -237,8 +235,6 @@ def _setup_runtime(args) -> None:
         devices = distributed.devices_from_env()
     if devices is not None:
         distributed.use_cpu_devices(devices)
-    elif not distributed.backend_started():
-        distributed.use_cpu_devices(len(os.sched_getaffinity(0)))  # one device per core
     if coordinator is not None:
         if n_proc is None or pid is None:
             raise UsageError("--coordinator: needs --num-processes and --process-id")
@@ -481,7 +477,7 @@ def _sweep_figures(out, result, settings) -> None:
                         fn, xi, stats[name]["mean"].T,
                         lo=stats[name]["p05"].T if band else None,
                         hi=stats[name]["p95"].T if band else None,
-                        metric=metric, title=f"Fig. {fig_no}: {title}",
+                        metric=metric, title=title,
                     )
                     label = "acc" if metric == "acc" else "fdyn"
                     io.save_figure(fig, out / f"fig{fig_no}_{label}_vs_fn{suffix}.png")
@@ -518,7 +514,7 @@ def _cmd_wheel_load(args) -> int:
     io.check_out_dir(p.parent if str(p.parent) else ".", force=True)
     seed = int(sc.road_seeds(settings)[0])
     t, _h, y = trajectories(scenario, k_s, b_s, [seed], dtype=dtype)
-    title = (f"Fig. 1: f_ns = {fn[0]:.3g} Hz, ξ_s = {xi[0]:.3g} (k_s = {k_s[0]:.0f} N/m, "
+    title = (f"f_ns = {fn[0]:.3g} Hz, ξ_s = {xi[0]:.3g} (k_s = {k_s[0]:.0f} N/m, "
              f"b_s = {b_s[0]:.0f} N·s/m); {_scenario_text(settings, scenario)}, seed {seed}")
     io.save_figure(plots.plot_wheel_load(t, y[0, 0, :, 1], scenario.vehicle.static_load,
                                          title=title), p)
@@ -552,6 +548,129 @@ def _cmd_response(args) -> int:
     title = ("frequency response per unit road displacement"
              + (" (z̈_s W_k-weighted)" if weighted else ""))
     io.save_figure(plots.plot_frequency_response(f, responses, modes=modes, title=title), p)
+    return 0
+
+
+def _settings_differences(a: dict, b: dict) -> list[str]:
+    diffs = []
+    for section in sorted(set(a) | set(b)):
+        for key in sorted(set(a.get(section, {})) | set(b.get(section, {}))):
+            va, vb = a.get(section, {}).get(key), b.get(section, {}).get(key)
+            if va != vb:
+                diffs.append(f"{section}.{key} = {vb!r} (the run has {va!r})")
+    return diffs
+
+
+def _resume_settings(args, settings, given: bool) -> dict:
+    """The settings a ``--resume DIR`` run continues with, or a one-line error."""
+    from qcm_jax import io, scenario as sc
+
+    folder = Path(args.resume)
+    run_file = folder / "run.json"
+    if not run_file.exists():
+        raise UsageError(f"--resume {folder}: no run.json there (not an optimize output)")
+    try:
+        saved = json.loads(run_file.read_text())
+    except (OSError, ValueError):
+        raise UsageError(f"--resume {folder}: run.json is unreadable or corrupt") from None
+    version = io.run_meta({}).get("version")
+    if saved.get("version") != version:
+        raise UsageError(f"--resume {folder}: made by qcm-jax {saved.get('version')}, this is "
+                         f"{version}; start a new run")
+    saved_settings = sc.check(saved.get("settings", {}))
+    if given:
+        diffs = _settings_differences(saved_settings, settings)
+        diffs = [d for d in diffs if not d.startswith("optimize.checkpoint_every")]
+        if diffs:
+            raise UsageError(f"--resume {folder}: settings differ from the run's: {diffs[0]}"
+                             + (f" (and {len(diffs) - 1} more)" if len(diffs) > 1 else ""))
+    return saved_settings
+
+
+def _cmd_optimize(args) -> int:
+    from qcm_jax import io, study
+    from qcm_jax.progress import Progress
+
+    settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _OPTIMIZE])
+    if args.constrained:
+        settings["optimize"]["constrained"] = True
+    if args.no_polish:
+        settings["optimize"]["polish"] = False
+    given = any(getattr(args, _dest(f[0]), None) is not None
+                for f in _SCENARIO_FLAGS + _SINGLE_ROAD + _OPTIMIZE) or bool(args.config)
+    if args.resume:
+        if args.out and Path(args.out) != Path(args.resume):
+            raise UsageError("--resume DIR writes into DIR; leave out --out (or give the same)")
+        settings = _resume_settings(args, settings, given)
+        out_dir = Path(args.resume)
+    else:
+        out_dir = Path(args.out) if args.out else None
+    _enable_x64(settings)
+    problem = study.problem_from_settings(settings)
+    from qcm_jax.optimize import validate_problem
+
+    validate_problem(problem)
+    if out_dir is not None and not args.resume and _writer():
+        io.check_out_dir(out_dir, force=args.force)
+    o = settings["optimize"]
+    runs = 1 + (settings["simulation"]["seeds"] > 1)
+    if out_dir is not None and _writer():
+        out_dir = io.prepare_out_dir(out_dir, force=True) if args.resume else \
+            io.prepare_out_dir(out_dir, force=args.force)
+        meta = io.run_meta(settings, seeds=list(map(int, study.sc_lib.road_seeds(settings))),
+                           command=[PROG, *sys.argv[1:]])
+        meta["command_name"] = "optimize"
+        meta["status"] = "running"
+        if not (out_dir / "run.json").exists() or not args.resume:
+            io.write_json(out_dir / "run.json", meta)
+    with Progress(o["generations"] * runs, "optimize", enabled=_progress_enabled(args)) as bar:
+        summary = study.optimize_study(
+            settings, out_dir if _writer() else None, resume=bool(args.resume),
+            grid=None if args.no_grid else (300, 160), figures=not args.no_figures,
+            progress=bar.update, command=[PROG, *sys.argv[1:]],
+        )
+    if not args.quiet and _writer():
+        r = summary["recommended"]
+        hv = summary["hypervolume"]
+        print(f"# {summary['front_points']} Pareto designs in {summary['seconds']:.1f} s; "
+              + (f"hypervolume {hv['hv_ratio_to_grid']:.4f} of the dense grid's; "
+                 if "hv_ratio_to_grid" in hv else "")
+              + f"recommended f_ns = {r['f_ns']:.3f} Hz, ξ_s = {r['xi']:.3f}, "
+              f"k_s = {r['k_s']:.0f} N/m, b_s = {r['b_s']:.0f} N·s/m")
+        from qcm_jax.tables import format_table
+
+        print(format_table(summary["pareto"], ["f_ns", "xi", "k_s", "b_s", "acc_rms",
+                                               "fdyn_rms", "safety_margin", "comfort"],
+                           max_rows=30, more="all in pareto.csv" if out_dir else "use --out"))
+    return 0
+
+
+def _cmd_reproduce(args) -> int:
+    from qcm_jax import io
+    from qcm_jax.optimize import validate_problem
+    from qcm_jax.progress import Progress
+    from qcm_jax.reproduce import reproduce
+    from qcm_jax.study import problem_from_settings
+
+    if args.opt_seeds is None and not args.config:
+        args.opt_seeds = "8"  # Monte Carlo bands and a robust front by default
+    settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _OPTIMIZE])
+    _enable_x64(settings)
+    validate_problem(problem_from_settings(settings))
+    if _writer():
+        io.check_out_dir(args.out, force=args.force)
+        out = io.prepare_out_dir(args.out, force=args.force)
+    else:
+        out = None
+    n = settings["simulation"]["seeds"]
+    total = 1005 * n + settings["optimize"]["generations"] * 2
+    with Progress(total, "reproduce", enabled=_progress_enabled(args)) as bar:
+        summary = reproduce(settings, out, progress=bar.update, command=[PROG, *sys.argv[1:]])
+    if not args.quiet and _writer():
+        r = summary["recommended"]
+        print(f"# reproduced the paper into {args.out} in {summary['seconds']:.0f} s: "
+              f"recommended f_ns = {r['f_ns']:.3f} Hz, ξ_s = {r['xi']:.3f}, "
+              f"k_s = {r['k_s']:.0f} N/m, b_s = {r['b_s']:.0f} N·s/m; see report.md")
     return 0
 
 
@@ -611,6 +730,24 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--plot", metavar="FILE.png", required=True, help="the figure to write")
         p.add_argument("--force", action="store_true", help="overwrite an existing figure")
         p.set_defaults(handler=handler)
+
+    p = sub.add_parser("optimize", help="NSGA-II over (f_ns, ξ_s): Pareto front, Table 5")
+    _add_flags(p, _SCENARIO_FLAGS + _SINGLE_ROAD + _OPTIMIZE)
+    _common(p)
+    p.add_argument("--resume", metavar="DIR", help="continue an interrupted run in DIR")
+    p.add_argument("--constrained", action="store_true",
+                   help="require acc < 0.315 m/s² and F_dyn < 625 N")
+    p.add_argument("--no-polish", action="store_true", help="skip the gradient polish")
+    p.add_argument("--no-grid", action="store_true", help="skip the reference grid sweep")
+    p.add_argument("--no-figures", action="store_true", help="skip all figures")
+    p.set_defaults(handler=_cmd_optimize)
+
+    p = sub.add_parser("reproduce", help="the paper end to end: Figs. 5-8, Table 5, report.md")
+    _add_flags(p, _SCENARIO_FLAGS + _SINGLE_ROAD + _OPTIMIZE)
+    _common(p, out=None)
+    p.add_argument("--out", metavar="DIR", default="out/paper", help="output folder (out/paper)")
+    p.add_argument("--force", action="store_true", help="allow an existing non-empty --out")
+    p.set_defaults(handler=_cmd_reproduce)
 
     p = sub.add_parser("config", help="print the effective settings as TOML")
     _add_flags(p, _SCENARIO_FLAGS + _SINGLE_ROAD + _DESIGN + _OPTIMIZE)

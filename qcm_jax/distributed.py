@@ -1,11 +1,13 @@
 """Devices and processes: JAX's own runtime, nothing home-made.
 
 * Many local devices: a batch is split over a 1-D :class:`jax.sharding.Mesh` along its design
-  axis (``NamedSharding``); every device runs the same elementwise kernel on its share, so the
-  numbers do not depend on the device count. On a CPU host, :func:`use_cpu_devices` (or the
-  CLI's ``--devices N``, or ``QCM_JAX_DEVICES=N``) splits the host into N XLA devices, one per
-  core: XLA runs one device's while-loop on one thread, so this is how both cores of a laptop
-  work at once.
+  axis (``shard_map``, no collectives); every device runs the same elementwise kernel on its
+  share, so the numbers do not depend on the device count. On a GPU host each GPU is a device.
+  On a CPU host, :func:`use_cpu_devices` (the CLI's ``--devices N``, or ``QCM_JAX_DEVICES=N``)
+  splits the host into N XLA devices. Caveat, measured with jaxlib 0.10.2: two CPU devices of one
+  process running long computations at the same time can deadlock inside XLA's CPU runtime
+  (all threads idle), so the default is one device and, on CPU, the reliable way to use every
+  core is one process per core (below), which is also bit-identical.
 * Many processes or hosts: :func:`initialize` starts ``jax.distributed`` (coordinator address,
   process count and id, or the variables cluster schedulers already set, e.g. SLURM); the mesh
   then spans every process's devices, each process computes the shards on its own devices, and
@@ -126,6 +128,8 @@ def is_writer() -> bool:
 def to_global(x: np.ndarray, mesh: Mesh, spec: PartitionSpec) -> jax.Array:
     """A global array from host data that every process holds in full (same on each)."""
     sharding = NamedSharding(mesh, spec)
+    if jax.process_count() == 1:
+        return jax.block_until_ready(jax.device_put(x, sharding))
     return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
 
 

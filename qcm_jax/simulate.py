@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
-from jax.sharding import NamedSharding, PartitionSpec
+from jax.sharding import PartitionSpec
 
 from qcm_jax import distributed
 from qcm_jax import road as road_lib
@@ -398,17 +398,23 @@ def _validate_seeds(seeds: np.ndarray) -> None:
 
 @functools.lru_cache(maxsize=64)
 def _sharded_runner(scenario, n_settle, dtype, unroll, mesh):
-    """``_run_batch`` with the design axis split over ``mesh`` (roads replicated)."""
-    designs = NamedSharding(mesh, PartitionSpec(distributed.AXIS))
-    replicated = NamedSharding(mesh, PartitionSpec())
-    out = NamedSharding(mesh, PartitionSpec(None, distributed.AXIS))
+    """``_run_batch`` with the design axis split over ``mesh`` (roads replicated).
+
+    ``shard_map``: every device runs the whole kernel on its own designs, with no collective
+    at all (letting the SPMD partitioner split the batched ``expm`` instead inserted
+    cross-device reductions that deadlocked XLA:CPU at a few thousand designs).
+    """
+    designs = PartitionSpec(distributed.AXIS)
+    out = PartitionSpec(None, distributed.AXIS)
 
     def run(k_s, b_s, roads):
         return batch_metrics(scenario, k_s, b_s, roads, n_settle=n_settle, dtype=dtype,
                              unroll=unroll)
 
-    return jax.jit(run, in_shardings=(designs, designs, replicated),
-                   out_shardings=Metrics(*([out] * len(Metrics._fields))))
+    mapped = jax.shard_map(run, mesh=mesh, in_specs=(designs, designs, PartitionSpec()),
+                           out_specs=Metrics(*([out] * len(Metrics._fields))),
+                           check_vma=False)
+    return jax.jit(mapped)
 
 
 def _chunked(run, k_s, b_s, roads, max_batch: int, on_chunk=None, mesh=None) -> Metrics:

@@ -10,7 +10,7 @@ import numpy as np
 
 from qcm_jax import criteria
 
-__all__ = ["simulation_columns", "rows", "format_table"]
+__all__ = ["simulation_columns", "rows", "format_table", "markdown_table"]
 
 
 def simulation_columns(metrics, fn, xi, k_s, b_s, seeds, *, speed, road_k, static_force) -> dict:
@@ -95,3 +95,23 @@ def format_table(columns: dict, names=None, *, max_rows: int = 40,
     if n > shown:
         lines.append(f"... {n - shown} more rows ({more})")
     return "\n".join(lines)
+
+
+def markdown_table(columns: dict, names, headers=None, formats=None) -> str:
+    """A GitHub-style Markdown table; ``formats`` maps a column to a format spec."""
+    headers = headers or names
+    formats = formats or {}
+    n = len(columns[names[0]])
+    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(names)]
+    for i in range(n):
+        cells = []
+        for c in names:
+            v = columns[c][i]
+            if isinstance(v, (float, np.floating)):
+                cells.append("nan" if not np.isfinite(v) else format(v, formats.get(c, ".4g")))
+            elif isinstance(v, (bool, np.bool_)):
+                cells.append("yes" if v else "")
+            else:
+                cells.append(str(v))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

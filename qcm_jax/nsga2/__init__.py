@@ -1,0 +1,38 @@
+"""NSGA-II (Deb et al. 2002) in JAX: generic, knows nothing about vehicles.
+
+`minimize(objective, lower, upper, ...)` is the entry point; `init` / `step` drive the
+compiled generation yourself; `state_to_arrays` / `state_from_arrays` checkpoint a run.
+"""
+
+from ._algorithm import DEFAULT_MUTATION, MUTATIONS, History, Options, Result, State, init, step
+from ._crowding import crowding_distance
+from ._indicators import hypervolume_2d, spread
+from ._minimize import final_front, minimize, state_from_arrays, state_to_arrays
+from ._selection import binary_tournament, duplicate_rows, survivors
+from ._sorting import constrained_rank, nondominated_rank
+from ._variation import polynomial_mutation, sbx_crossover
+
+__all__ = [
+    "minimize",
+    "init",
+    "step",
+    "Options",
+    "State",
+    "History",
+    "Result",
+    "MUTATIONS",
+    "DEFAULT_MUTATION",
+    "state_to_arrays",
+    "state_from_arrays",
+    "final_front",
+    "nondominated_rank",
+    "constrained_rank",
+    "crowding_distance",
+    "binary_tournament",
+    "duplicate_rows",
+    "survivors",
+    "sbx_crossover",
+    "polynomial_mutation",
+    "hypervolume_2d",
+    "spread",
+]

@@ -1,0 +1,368 @@
+"""NSGA-II (Deb et al. 2002): state, `init`, `step` and the `minimize` driver.
+
+The state is a NamedTuple of plain arrays (the PRNG key as raw uint32 key data), so it can be
+saved with `state_to_arrays` / `numpy.savez` and read back with `state_from_arrays`; `step`
+is a pure function of it, compiled once per (objective, constraints, options, shapes).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._crowding import crowding_distance
+from ._indicators import hypervolume_2d, spread
+from ._selection import duplicate_rows, survivors, tournament_from_bits
+from ._sorting import constrained_rank
+from ._variation import (
+    gaussian_from_bits,
+    one_fifth_rule,
+    polynomial_from_bits,
+    sbx_from_bits,
+    self_adapted_sigma,
+    uniform_from_bits,
+)
+
+__all__ = [
+    "Options", "State", "History", "Result", "init", "step", "MUTATIONS", "DEFAULT_MUTATION"
+]
+
+MUTATIONS = ("polynomial", "gaussian_one_fifth", "gaussian_self_adaptive")
+# The better hypervolume on ZDT1-3 (benchmarks/NSGA2_RESULTS.md); pymoo's default is "polynomial".
+DEFAULT_MUTATION = "gaussian_one_fifth"
+
+
+@dataclasses.dataclass(frozen=True)
+class Options:
+    """Static settings of NSGA-II (hashable: part of the compilation cache key).
+
+    Attributes:
+        mutation: one of `MUTATIONS`.
+        pareto_fraction: None for plain NSGA-II, or p in (0, 1] for controlled elitism
+            (at most the fraction p of the population on the first front; MATLAB uses 0.35).
+        crossover_prob: probability that a mating uses SBX (pymoo: 0.9).
+        crossover_eta: SBX distribution index (pymoo: 15).
+        mutation_eta: polynomial-mutation distribution index (pymoo: 20).
+        mutation_prob: probability of mutating each variable; None: min(0.5, 1 / n_var).
+        sigma_init: initial Gaussian step, as a fraction of each variable's range.
+        eliminate_duplicates: place offspring identical to another individual last.
+    """
+
+    mutation: str = DEFAULT_MUTATION
+    pareto_fraction: float | None = None
+    crossover_prob: float = 0.9
+    crossover_eta: float = 15.0
+    mutation_eta: float = 20.0
+    mutation_prob: float | None = None
+    sigma_init: float = 0.1
+    eliminate_duplicates: bool = True
+
+
+class State(NamedTuple):
+    """Population and bookkeeping of one NSGA-II run (all plain arrays).
+
+    Attributes:
+        x: (pop, n_var) decision variables.
+        f: (pop, n_obj) objectives.
+        violation: (pop,) sum of positive constraint values (0 = feasible).
+        rank: (pop,) int32 front index (0 = best).
+        crowding: (pop,) crowding distance within the front.
+        sigma: (pop,) Gaussian mutation step as a fraction of the range (unused by PM).
+        key: (2,) uint32 raw PRNG key data.
+        generation: () int32, generations done.
+        lower, upper: (n_var,) bounds.
+        ref_point: (n_obj,) hypervolume reference point, fixed for the run.
+        hypervolume, n_fronts, spread: () indicators of this population (hypervolume of the
+            feasible points against `ref_point`; NaN unless n_obj == 2).
+    """
+
+    x: jax.Array
+    f: jax.Array
+    violation: jax.Array
+    rank: jax.Array
+    crowding: jax.Array
+    sigma: jax.Array
+    key: jax.Array
+    generation: jax.Array
+    lower: jax.Array
+    upper: jax.Array
+    ref_point: jax.Array
+    hypervolume: jax.Array
+    n_fronts: jax.Array
+    spread: jax.Array
+
+
+class History(NamedTuple):
+    """Indicators after each generation run by one `minimize` call, (n_run,) numpy arrays."""
+
+    generation: np.ndarray
+    hypervolume: np.ndarray
+    n_fronts: np.ndarray
+    spread: np.ndarray
+
+
+class Result(NamedTuple):
+    """Outcome of `minimize`.
+
+    Attributes:
+        x: (n_front, n_var) the final first front without duplicates, sorted by f[:, 0].
+        f: (n_front, n_obj) its objectives.
+        violation: (n_front,) its constraint violations (all 0 when any point is feasible).
+        history: per-generation indicators.
+        state: the final state (pass it back as `state=` to continue).
+    """
+
+    x: np.ndarray
+    f: np.ndarray
+    violation: np.ndarray
+    history: History
+    state: State
+
+
+def _evaluate(x, objective, constraints, args):
+    f = jnp.asarray(objective(x, *args)).astype(x.dtype)
+    if constraints is None:
+        return f, jnp.zeros(x.shape[0], x.dtype)
+    g = jnp.asarray(constraints(x, *args)).astype(x.dtype)
+    return f, jnp.sum(jnp.maximum(g, 0.0), axis=1)
+
+
+def _count_distinct(rank):
+    """Number of distinct front indices; ranks lie in [0, 2 * pop] by construction."""
+    present = jnp.zeros(2 * rank.shape[0] + 1, bool).at[rank].set(True)
+    return jnp.sum(present, dtype=jnp.int32)
+
+
+def _indicators(f, violation, rank, ref_point):
+    valid = jnp.all(jnp.isfinite(f), axis=1)
+    feasible = valid & (violation <= 0)
+    first = (rank == jnp.min(rank)) & valid
+    if f.shape[1] == 2:
+        # One sort by (f1, f2) serves both indicators.
+        order = jnp.lexsort((f[:, 1], f[:, 0]))
+        f_sorted = f[order]
+        hv = hypervolume_2d(f_sorted, ref_point, mask=feasible[order], presorted=True)
+        spr = spread(f_sorted, first[order], presorted=True)
+    else:
+        hv = jnp.full((), jnp.nan, f.dtype)
+        spr = spread(f, first)
+    return hv, _count_distinct(rank), spr.astype(f.dtype)
+
+
+def _rank_and_crowd(f, violation, excluded, n_stop, has_constraints):
+    rank = constrained_rank(f, violation if has_constraints else None, excluded, n_stop=n_stop)
+    return rank, crowding_distance(f, rank)
+
+
+def _default_ref_point(f):
+    """Nadir + 10 % of the (nadir - ideal) range of the finite rows; + 1 where that range is 0."""
+    valid = jnp.all(jnp.isfinite(f), axis=1)
+    nadir = jnp.max(jnp.where(valid[:, None], f, -jnp.inf), axis=0)
+    ideal = jnp.min(jnp.where(valid[:, None], f, jnp.inf), axis=0)
+    span = nadir - ideal
+    return nadir + jnp.where(span > 0, 0.1 * span, 1.0)
+
+
+def _blank_state(key_data, lower, upper, ref_point, pop_size, n_obj, sigma_init):
+    """A generation -1 state: placeholder parents that the first `_step` replaces.
+
+    The first step samples the initial population instead of breeding (see `_step`), so the
+    objective is traced and compiled once, inside the step, not a second time for `init`.
+    """
+    dtype = lower.dtype
+    nan_ref = jnp.full(n_obj, jnp.nan, dtype)
+    return State(
+        x=jnp.broadcast_to(lower, (pop_size, lower.shape[0])),
+        f=jnp.full((pop_size, n_obj), jnp.nan, dtype),
+        violation=jnp.zeros(pop_size, dtype),
+        rank=jnp.zeros(pop_size, jnp.int32),
+        crowding=jnp.zeros(pop_size, dtype),
+        sigma=jnp.full(pop_size, sigma_init, dtype),
+        key=jnp.asarray(key_data, jnp.uint32),
+        generation=jnp.full((), -1, jnp.int32),
+        lower=lower,
+        upper=upper,
+        ref_point=nan_ref if ref_point is None else jnp.asarray(ref_point, dtype),
+        hypervolume=jnp.zeros((), dtype),
+        n_fronts=jnp.zeros((), jnp.int32),
+        spread=jnp.zeros((), dtype),
+    )
+
+
+def _step(state, args, *, objective, constraints, options):
+    pop_size, n_var = state.x.shape
+    half = pop_size // 2
+    key = jax.random.wrap_key_data(state.key)
+    key, key_bits, key_normal, key_sigma = jax.random.split(key, 4)
+    # All uniform bits of a generation in one draw: on CPU each threefry call is a rolled loop
+    # whose fixed cost dominates at small populations.
+    sizes = (2 * pop_size, half, half * n_var, pop_size * n_var)
+    bits = jax.random.bits(key_bits, (sum(sizes),), jnp.uint32)
+    bits_select, bits_mating, bits_cross, bits_mutate = jnp.split(
+        bits, np.cumsum(sizes)[:-1].tolist()
+    )
+
+    winners = tournament_from_bits(bits_select.reshape(2, pop_size), state.rank, state.crowding)
+    mate_1, mate_2 = winners[:half], winners[half:]
+    child_1, child_2 = sbx_from_bits(
+        bits_mating,
+        bits_cross.reshape(half, n_var),
+        state.x[mate_1],
+        state.x[mate_2],
+        state.lower,
+        state.upper,
+        prob=options.crossover_prob,
+        eta=options.crossover_eta,
+    )
+    children = jnp.concatenate([child_1, child_2])
+    bits_mutate = bits_mutate.reshape(pop_size, n_var)
+    # Generation -1 -> 0 (inside `init`): the "offspring" are the uniform initial sample and
+    # the placeholder parents (NaN objectives) all lose the survival.
+    first = state.generation < 0
+    sigma_children = jnp.concatenate([state.sigma[mate_1], state.sigma[mate_2]])
+    if options.mutation == "polynomial":
+        children = polynomial_from_bits(
+            bits_mutate,
+            children,
+            state.lower,
+            state.upper,
+            eta=options.mutation_eta,
+            prob_var=options.mutation_prob,
+        )
+    else:
+        if options.mutation == "gaussian_self_adaptive":
+            sigma_mates = jnp.concatenate([state.sigma[mate_2], state.sigma[mate_1]])
+            sigma_children = self_adapted_sigma(
+                key_sigma, sigma_children, sigma_mates, tau=1.0 / np.sqrt(n_var)
+            )
+        children = gaussian_from_bits(
+            key_normal,
+            bits_mutate,
+            children,
+            sigma_children,
+            state.lower,
+            state.upper,
+            prob_var=options.mutation_prob,
+        )
+    sample = state.lower + uniform_from_bits(bits_mutate, state.x.dtype) * (
+        state.upper - state.lower
+    )
+    children = jnp.where(first, sample, children)
+    sigma_children = jnp.where(first, state.sigma, sigma_children)
+    f_children, violation_children = _evaluate(children, objective, constraints, args)
+    ref_point = jnp.where(
+        first & jnp.any(jnp.isnan(state.ref_point)),
+        _default_ref_point(f_children),
+        state.ref_point,
+    )
+
+    # Elitist (mu + lambda) survival over parents followed by offspring.
+    x_all = jnp.concatenate([state.x, children])
+    f_all = jnp.concatenate([state.f, f_children])
+    violation_all = jnp.concatenate([state.violation, violation_children])
+    sigma_all = jnp.concatenate([state.sigma, sigma_children])
+    if options.eliminate_duplicates:
+        excluded = duplicate_rows(x_all)
+    else:
+        excluded = jnp.zeros(2 * pop_size, bool)
+    controlled = options.pareto_fraction is not None
+    n_stop = None if controlled else pop_size
+    rank, crowding = _rank_and_crowd(
+        f_all, violation_all, excluded, n_stop, constraints is not None
+    )
+    eligible = ~excluded & jnp.all(jnp.isfinite(f_all), axis=1) & ~jnp.isnan(violation_all)
+    keep = survivors(rank, crowding, pop_size, options.pareto_fraction, eligible)
+
+    sigma = sigma_all[keep]
+    if options.mutation == "gaussian_one_fifth":
+        success_rate = jnp.mean(keep >= pop_size, dtype=sigma.dtype)
+        sigma = jnp.where(first, sigma, one_fifth_rule(sigma, success_rate))
+    x, f, violation = x_all[keep], f_all[keep], violation_all[keep]
+    rank, crowding = rank[keep], crowding[keep]
+    hv, n_fronts, spr = _indicators(f, violation, rank, ref_point)
+    return State(
+        x=x,
+        f=f,
+        violation=violation,
+        rank=rank,
+        crowding=crowding,
+        sigma=sigma,
+        key=jax.random.key_data(key),
+        generation=state.generation + 1,
+        lower=state.lower,
+        upper=state.upper,
+        ref_point=ref_point,
+        hypervolume=hv,
+        n_fronts=n_fronts,
+        spread=spr,
+    )
+
+
+_step_jit = jax.jit(_step, static_argnames=("objective", "constraints", "options"))
+
+
+def init(
+    key: jax.Array,
+    objective: Callable[..., jax.Array],
+    lower: Any,
+    upper: Any,
+    *,
+    pop_size: int = 100,
+    constraints: Callable[..., jax.Array] | None = None,
+    args: tuple = (),
+    ref_point: Any = None,
+    options: Options = Options(),
+    dtype: Any = jnp.float32,
+) -> State:
+    """First population: uniform in [lower, upper], evaluated, ranked and crowded.
+
+    Args:
+        key: a PRNG key (`jax.random.key(seed)`, or raw uint32 key data).
+        objective: `objective(x, *args)` maps (pop, n_var) to (pop, n_obj), jittable.
+        lower, upper: (n_var,) bounds.
+        pop_size: population size (even, >= 4).
+        constraints: optional `constraints(x, *args)` -> (pop, n_con), g <= 0 feasible.
+        args: extra (pytree) arguments for objective and constraints; changing their values
+            does not recompile.
+        ref_point: (n_obj,) hypervolume reference point; None: nadir of this population plus
+            10 % of its nadir - ideal range.
+        options: static settings.
+        dtype: float dtype of the population (float64 needs `jax_enable_x64`).
+
+    Returns:
+        The generation-0 `State`. Inputs are not validated here; `minimize` validates.
+        This compiles `step` (the initial population is evaluated by a first step).
+    """
+    key = jnp.asarray(key)
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        key = jax.random.key_data(key)
+    lower = jnp.asarray(lower, dtype)
+    upper = jnp.asarray(upper, dtype)
+    args = tuple(args)
+    probe = jax.ShapeDtypeStruct((pop_size, lower.shape[0]), lower.dtype)
+    n_obj = jax.eval_shape(lambda x: objective(x, *args), probe).shape[1]
+    blank = _blank_state(key, lower, upper, ref_point, pop_size, n_obj, options.sigma_init)
+    return step(blank, objective, constraints=constraints, args=args, options=options)
+
+
+def step(
+    state: State,
+    objective: Callable[..., jax.Array],
+    *,
+    constraints: Callable[..., jax.Array] | None = None,
+    args: tuple = (),
+    options: Options = Options(),
+) -> State:
+    """One generation: tournament, SBX, mutation, evaluation, (mu + lambda) survival.
+
+    Compiled once per (objective, constraints, options, array shapes); pass the same function
+    objects to reuse the compiled step.
+    """
+    return _step_jit(
+        state, tuple(args), objective=objective, constraints=constraints, options=options
+    )

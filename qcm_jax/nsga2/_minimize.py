@@ -1,0 +1,274 @@
+"""`minimize`: validated entry point that drives the compiled `step` from Python.
+
+One jitted call per generation (not `lax.scan` over chunks) so that a callback can report
+progress, save checkpoints and stop early after any generation; the cost of that choice is
+measured in benchmarks/bench_nsga2.py (~0.1 ms per generation at pop 100, nothing measurable
+at pop 1000). The initial population is evaluated by that same compiled step, so the
+objective is compiled once per (objective, constraints, options, shapes).
+"""
+
+from __future__ import annotations
+
+import operator
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._algorithm import (
+    DEFAULT_MUTATION,
+    MUTATIONS,
+    History,
+    Options,
+    Result,
+    State,
+    _blank_state,
+    _step_jit,
+)
+
+__all__ = ["minimize", "state_to_arrays", "state_from_arrays", "final_front", "DEFAULT_MUTATION"]
+
+
+def state_to_arrays(state: State) -> dict[str, np.ndarray]:
+    """The state as a dict of numpy arrays, e.g. for `numpy.savez(path, **d)`."""
+    return {name: np.asarray(value) for name, value in state._asdict().items()}
+
+
+def state_from_arrays(arrays: Any) -> State:
+    """Inverse of `state_to_arrays` (accepts a dict or an open `.npz`); dtypes are kept."""
+    missing = [name for name in State._fields if name not in arrays]
+    if missing:
+        raise ValueError(f"arrays: missing state fields {missing}; expected {list(State._fields)}")
+    return State(**{name: jnp.asarray(np.asarray(arrays[name])) for name in State._fields})
+
+
+def final_front(state: State) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The first front of a state's population: unique rows of x, sorted by f[:, 0] then f[:, 1:].
+
+    Rows with non-finite objectives are dropped. When no individual is feasible, the first front
+    is the set of least-violating ones.
+    """
+    x, f, violation, rank = (np.asarray(a) for a in (state.x, state.f, state.violation, state.rank))
+    valid = np.all(np.isfinite(f), axis=1) & ~np.isnan(violation)
+    if not np.any(valid):
+        return x[:0], f[:0], violation[:0]
+    on_front = valid & (rank == rank[valid].min())
+    x, f, violation = x[on_front], f[on_front], violation[on_front]
+    _, first = np.unique(x, axis=0, return_index=True)
+    first = np.sort(first)
+    x, f, violation = x[first], f[first], violation[first]
+    order = np.lexsort(f.T[::-1])
+    return x[order], f[order], violation[order]
+
+
+def _check_int(name, value, minimum):
+    try:
+        value = operator.index(value)
+    except TypeError:
+        raise ValueError(f"{name} must be an integer, got {value!r}") from None
+    if value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+    return value
+
+
+def _check_output(name, shape_dtype, pop_size, what):
+    shape = getattr(shape_dtype, "shape", None)
+    dtype = getattr(shape_dtype, "dtype", None)
+    if shape is None or len(shape) != 2 or shape[0] != pop_size:
+        raise ValueError(
+            f"{name} must map x of shape ({pop_size}, n_var) to an array of shape "
+            f"({pop_size}, {what}), got {shape}"
+        )
+    if not (jnp.issubdtype(dtype, jnp.floating) or jnp.issubdtype(dtype, jnp.integer)):
+        raise ValueError(f"{name} must return real numbers, got dtype {dtype}")
+    return shape[1]
+
+
+def _validate(
+    objective, lower, upper, pop_size, n_generations, seed, constraints, mutation,
+    pareto_fraction, ref_point, callback, args, dtype,
+):
+    try:
+        dtype = np.dtype(dtype)
+    except TypeError:
+        raise ValueError(f"dtype must be float32 or float64, got {dtype!r}") from None
+    if dtype not in (np.float32, np.float64):
+        raise ValueError(f"dtype must be float32 or float64, got {dtype}")
+    if dtype == np.float64 and not jax.config.jax_enable_x64:
+        raise ValueError("dtype float64 needs jax.config.update('jax_enable_x64', True)")
+    if not callable(objective):
+        raise ValueError(f"objective must be callable, got {objective!r}")
+    if constraints is not None and not callable(constraints):
+        raise ValueError(f"constraints must be callable or None, got {constraints!r}")
+    if callback is not None and not callable(callback):
+        raise ValueError(f"callback must be callable or None, got {callback!r}")
+    pop_size = _check_int("pop_size", pop_size, 4)
+    if pop_size % 2:
+        raise ValueError(f"pop_size must be even (SBX makes children in pairs), got {pop_size}")
+    n_generations = _check_int("n_generations", n_generations, 1)
+    seed = _check_int("seed", seed, 0)
+    if mutation not in MUTATIONS:
+        raise ValueError(f"mutation must be one of {MUTATIONS}, got {mutation!r}")
+    if pareto_fraction is not None and not (0.0 < float(pareto_fraction) <= 1.0):
+        raise ValueError(f"pareto_fraction must be None or in (0, 1], got {pareto_fraction!r}")
+    lower_np = np.asarray(lower, dtype=float)
+    upper_np = np.asarray(upper, dtype=float)
+    if lower_np.ndim != 1 or lower_np.size == 0:
+        raise ValueError(f"lower must be a non-empty 1-D array, got shape {lower_np.shape}")
+    if upper_np.shape != lower_np.shape:
+        raise ValueError(
+            f"upper must have the shape of lower {lower_np.shape}, got {upper_np.shape}"
+        )
+    if not (np.all(np.isfinite(lower_np)) and np.all(np.isfinite(upper_np))):
+        raise ValueError("lower and upper must be finite")
+    bad = np.flatnonzero(lower_np >= upper_np)
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(
+            f"lower must be < upper for every variable; variable {i}: "
+            f"lower={lower_np[i]}, upper={upper_np[i]}"
+        )
+    probe = jax.ShapeDtypeStruct((pop_size, lower_np.size), dtype)
+    try:
+        out = jax.eval_shape(lambda x: objective(x, *args), probe)
+    except Exception as error:  # report which argument failed, keep the cause
+        raise ValueError(f"objective failed on x of shape {probe.shape}: {error}") from error
+    n_obj = _check_output("objective", out, pop_size, "n_obj")
+    if n_obj < 2:
+        raise ValueError(f"objective must return at least 2 objectives, got {n_obj}")
+    if constraints is not None:
+        try:
+            out = jax.eval_shape(lambda x: constraints(x, *args), probe)
+        except Exception as error:
+            raise ValueError(f"constraints failed on x of shape {probe.shape}: {error}") from error
+        _check_output("constraints", out, pop_size, "n_con")
+    if ref_point is not None:
+        ref_np = np.asarray(ref_point, dtype=float)
+        if ref_np.shape != (n_obj,) or not np.all(np.isfinite(ref_np)):
+            raise ValueError(
+                f"ref_point must be {n_obj} finite numbers (one per objective), got {ref_point!r}"
+            )
+    return pop_size, n_generations, seed, lower_np, upper_np, dtype, n_obj
+
+
+def _check_state(state, pop_size, n_var, n_obj, n_generations, dtype):
+    if not isinstance(state, State):
+        raise ValueError(f"state must be a State (see state_from_arrays), got {type(state)}")
+    if tuple(state.x.shape) != (pop_size, n_var) or tuple(state.f.shape) != (pop_size, n_obj):
+        raise ValueError(
+            f"state holds x {tuple(state.x.shape)} and f {tuple(state.f.shape)}; this call "
+            f"needs x ({pop_size}, {n_var}) and f ({pop_size}, {n_obj})"
+        )
+    if state.x.dtype != dtype:
+        raise ValueError(f"state has dtype {state.x.dtype}, this call uses {dtype}")
+    generation = int(state.generation)
+    if generation > n_generations:
+        raise ValueError(
+            f"n_generations ({n_generations}) is below the state's generation ({generation})"
+        )
+    return generation
+
+
+def minimize(
+    objective: Callable[..., jax.Array],
+    lower: Any,
+    upper: Any,
+    *,
+    pop_size: int = 100,
+    n_generations: int = 200,
+    seed: int = 0,
+    constraints: Callable[..., jax.Array] | None = None,
+    mutation: str = DEFAULT_MUTATION,
+    pareto_fraction: float | None = None,
+    ref_point: Any = None,
+    callback: Callable[[int, State], Any] | None = None,
+    state: State | None = None,
+    args: tuple = (),
+    crossover_prob: float = 0.9,
+    crossover_eta: float = 15.0,
+    mutation_eta: float = 20.0,
+    mutation_prob: float | None = None,
+    sigma_init: float = 0.1,
+    eliminate_duplicates: bool = True,
+    dtype: Any = jnp.float32,
+) -> Result:
+    """Minimize several objectives over a box with NSGA-II (Deb et al. 2002).
+
+    Args:
+        objective: `objective(x, *args)`: (pop_size, n_var) -> (pop_size, n_obj), jittable,
+            n_obj >= 2. NaN (or infinite) rows count as worst. Reusing the same function
+            object (and shapes, options) reuses the compiled step; pass varying data via args.
+        lower, upper: (n_var,) finite bounds, lower < upper.
+        pop_size: even population size >= 4.
+        n_generations: total generations (a resumed run continues up to this number).
+        seed: non-negative integer; the same seed gives bit-identical results.
+        constraints: optional `constraints(x, *args)` -> (pop_size, n_con), feasible where
+            every g <= 0; handled feasibility-first on the sum of positive g.
+        mutation: "polynomial" (pymoo's PM, eta = mutation_eta), "gaussian_one_fifth"
+            (evosax Gaussian, global step by the one-fifth rule) or "gaussian_self_adaptive"
+            (evosax Gaussian, per-individual log-normal self-adapted step).
+        pareto_fraction: None for plain NSGA-II, or p in (0, 1] for controlled elitism.
+        ref_point: (n_obj,) hypervolume reference point for `history`, fixed over the run;
+            None: nadir of the initial population plus 10 % of its nadir - ideal range.
+            Ignored when resuming (the state keeps its own).
+        callback: `callback(generation, state)` after every generation; return True to stop.
+        state: a state from an earlier run (e.g. `state_from_arrays(np.load(path))`): continue
+            from its generation; with the same objective, args and options the result equals
+            the uninterrupted run's exactly (seed and ref_point then come from the state).
+        args: extra pytree arguments passed to objective and constraints.
+        crossover_prob, crossover_eta: SBX settings (pymoo's 0.9 and 15).
+        mutation_eta: polynomial mutation's distribution index (pymoo's 20).
+        mutation_prob: per-variable mutation probability; None: min(0.5, 1 / n_var).
+        sigma_init: initial Gaussian step as a fraction of each variable's range.
+        eliminate_duplicates: place offspring identical (in x) to another individual last.
+        dtype: float32 (default, whatever jax_enable_x64 says) or float64 (needs x64).
+
+    Returns:
+        `Result(x, f, violation, history, state)`; x, f are the final first front without
+        duplicates sorted by f[:, 0]; history covers the generations run by this call.
+
+    Raises:
+        ValueError: before anything runs, naming the offending argument.
+    """
+    pop_size, n_generations, seed, lower_np, upper_np, dtype, n_obj = _validate(
+        objective, lower, upper, pop_size, n_generations, seed, constraints, mutation,
+        pareto_fraction, ref_point, callback, args, dtype,
+    )
+    options = Options(
+        mutation=mutation,
+        pareto_fraction=None if pareto_fraction is None else float(pareto_fraction),
+        crossover_prob=float(crossover_prob),
+        crossover_eta=float(crossover_eta),
+        mutation_eta=float(mutation_eta),
+        mutation_prob=None if mutation_prob is None else float(mutation_prob),
+        sigma_init=float(sigma_init),
+        eliminate_duplicates=bool(eliminate_duplicates),
+    )
+    args = tuple(args)
+    statics = dict(objective=objective, constraints=constraints, options=options)
+    if state is None:
+        key = jax.random.key_data(jax.random.key(seed))
+        blank = _blank_state(
+            key, jnp.asarray(lower_np, dtype), jnp.asarray(upper_np, dtype), ref_point,
+            pop_size, n_obj, options.sigma_init,
+        )
+        state = _step_jit(blank, args, **statics)  # evaluates the initial population
+        start = 0
+    else:
+        start = _check_state(state, pop_size, lower_np.size, n_obj, n_generations, dtype)
+
+    records = []
+    for _ in range(start, n_generations):
+        state = _step_jit(state, args, **statics)
+        records.append((state.generation, state.hypervolume, state.n_fronts, state.spread))
+        if callback is not None and callback(int(state.generation), state):
+            break
+    if records:
+        generation, hv, n_fronts, spr = (np.asarray(jnp.stack(r)) for r in zip(*records))
+    else:
+        generation = n_fronts = np.zeros(0, np.int32)
+        hv = spr = np.zeros(0, dtype)
+    x, f, violation = final_front(state)
+    return Result(x, f, violation, History(generation, hv, n_fronts, spr), state)

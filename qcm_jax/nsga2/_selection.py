@@ -1,0 +1,136 @@
+"""Mating selection, duplicate elimination and elitist survival for NSGA-II."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+__all__ = ["binary_tournament", "duplicate_rows", "survivors"]
+
+
+def binary_tournament(key: jax.Array, rank: jax.Array, crowding: jax.Array) -> jax.Array:
+    """Indices of N tournament winners on (rank, crowding) (Deb et al. 2002, sec. III-C).
+
+    As in pymoo, the competitors are two random permutations of the population laid end to
+    end, so every individual enters exactly two tournaments. Lower rank wins, then larger
+    crowding distance; a full tie goes to the first competitor (itself a random draw).
+
+    Args:
+        key: PRNG key.
+        rank: (N,) int front index.
+        crowding: (N,) crowding distance.
+
+    Returns:
+        (N,) int32 indices into the population.
+    """
+    bits = jax.random.bits(key, (2, rank.shape[0]), jnp.uint32)
+    return tournament_from_bits(bits, rank, crowding)
+
+
+def tournament_from_bits(bits: jax.Array, rank: jax.Array, crowding: jax.Array) -> jax.Array:
+    """`binary_tournament` on pre-drawn (2, N) uint32 bits: each row sorts into a permutation.
+
+    One sorting round (`jax.random.permutation` also uses one up to N ~ 1600); rows whose
+    32-bit keys collide (probability ~N**2 / 2**33) keep their index order, harmless here.
+    """
+    n = rank.shape[0]
+    index = jnp.broadcast_to(jnp.arange(n, dtype=jnp.int32), (2, n))
+    _, permutations = lax.sort((bits, index), dimension=1, num_keys=1)
+    a, b = permutations.reshape(n, 2).T
+    a_wins = (rank[a] < rank[b]) | ((rank[a] == rank[b]) & (crowding[a] >= crowding[b]))
+    return jnp.where(a_wins, a, b).astype(jnp.int32)
+
+
+def _row_hashes(x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Two 32-bit hashes of each row's bit pattern; integer sums are exact in any order."""
+    bits = lax.bitcast_convert_type(x, jnp.uint32 if x.dtype.itemsize == 4 else jnp.uint64)
+    if bits.dtype == jnp.uint64:
+        bits = (bits ^ (bits >> 32)).astype(jnp.uint32)
+    n_var = x.shape[1]
+    column = jnp.arange(n_var, dtype=jnp.uint32)
+    hashes = []
+    for salt in (jnp.uint32(0x9E3779B9), jnp.uint32(0x85EBCA6B)):
+        h = bits ^ (column * salt)
+        h = (h ^ (h >> 16)) * jnp.uint32(0x7FEB352D)
+        h = (h ^ (h >> 15)) * jnp.uint32(0x846CA68B)
+        hashes.append(jnp.sum(h ^ (h >> 16), axis=1, dtype=jnp.uint32))
+    return hashes[0], hashes[1]
+
+
+def duplicate_rows(x: jax.Array) -> jax.Array:
+    """(N,) bool, True for every row equal to an earlier row of `x` (N, n_var).
+
+    Rows are sorted (stably) by two 32-bit hashes of their bits, so equal rows end up next to
+    each other with the first occurrence (lowest index: parents before offspring) first; a row
+    is a duplicate when it equals its predecessor in that order, so a hash collision can at
+    worst miss a duplicate, never invent one. O(N log N) instead of an n_var-key sort.
+    """
+    n = x.shape[0]
+    hash_1, hash_2 = _row_hashes(x)
+    _, _, order = lax.sort((hash_1, hash_2, jnp.arange(n)), num_keys=2, is_stable=True)
+    x_sorted = x[order]
+    equal_prev = jnp.concatenate(
+        [jnp.zeros(1, bool), jnp.all(x_sorted[1:] == x_sorted[:-1], axis=1)]
+    )
+    return jnp.zeros(n, bool).at[order].set(equal_prev)
+
+
+def survivors(
+    rank: jax.Array,
+    crowding: jax.Array,
+    n_survive: int,
+    pareto_fraction: float | None = None,
+    eligible: jax.Array | None = None,
+) -> jax.Array:
+    """Indices of the `n_survive` rows kept by elitist (mu + lambda) survival.
+
+    Plain NSGA-II (pareto_fraction None): whole fronts in order of rank, the front that does
+    not fit cut by decreasing crowding distance.
+
+    Controlled elitism (Deb & Goel 2001, as in MATLAB's gamultiobj `ParetoFraction`): front k
+    may hold at most n_survive * p * (1 - p)**k rows (cumulative quotas rounded down), so the
+    first front keeps at most the fraction p; quota a front cannot use passes to the next;
+    places still empty after the last front go to the remaining rows of the other fronts by
+    (rank, crowding), and to the first front only when nothing else is left.
+
+    Args:
+        rank: (N,) int front index, N >= n_survive.
+        crowding: (N,) crowding distance.
+        n_survive: number of rows to keep (static).
+        pareto_fraction: p in (0, 1], or None.
+        eligible: (N,) bool, rows that may take a quota (not invalid, not duplicates);
+            the others only fill places left at the end. None: all rows.
+
+    Returns:
+        (n_survive,) int32 indices, best first.
+    """
+    n = rank.shape[0]
+    order = jnp.lexsort((-crowding, rank))
+    if pareto_fraction is None:
+        return order[:n_survive].astype(jnp.int32)
+    # Position of each sorted row within its own front.
+    r_sorted = rank[order]
+    positions = jnp.arange(n)
+    starts = jnp.concatenate([jnp.ones(1, bool), r_sorted[1:] != r_sorted[:-1]])
+    position_in_front = positions - lax.cummax(jnp.where(starts, positions, 0))
+    if eligible is None:
+        eligible = jnp.ones(n, bool)
+    counts = jnp.zeros(n + 1, jnp.int32).at[rank].add(eligible.astype(jnp.int32))
+    fronts = jnp.arange(n + 1)
+    allowance = jnp.floor(n_survive * (1.0 - (1.0 - pareto_fraction) ** (fronts + 1)))
+    allowance = allowance.astype(jnp.int32)
+    cumulative = jnp.cumsum(counts)
+    # T_k = min(T_{k-1} + c_k, A_k) unrolled: T_k = C_k + min(0, min_{j<=k} (A_j - C_j)).
+    taken = cumulative + jnp.minimum(0, lax.cummin(allowance - cumulative))
+    quota = taken - jnp.concatenate([jnp.zeros(1, jnp.int32), taken[:-1]])
+    eligible_sorted = eligible[order]
+    chosen = (position_in_front < quota[r_sorted]) & eligible_sorted
+    # Places left after the quotas go first to the other fronts, in (rank, crowding) order,
+    # so that the first front exceeds its fraction only when nothing else is left.
+    first_front = r_sorted == r_sorted[0]
+    priority = jnp.where(
+        chosen, 0, jnp.where(eligible_sorted, jnp.where(first_front, 2, 1), 3)
+    )
+    final = jnp.argsort(priority, stable=True)
+    return order[final[:n_survive]].astype(jnp.int32)

@@ -1,0 +1,188 @@
+"""Fast non-dominated sorting (Deb et al. 2002, sec. III-A), without Python loops.
+
+Two paths give the same ranks:
+
+* two objectives: sort by (f1, f2) once, then peel fronts in a `lax.while_loop`; a point is
+  on the current front when every remaining point sorted before it has a larger f2. Each peel
+  is one cumulative minimum, so the cost is O(N log N + N * n_fronts) and the memory O(N);
+* any number of objectives: the N x N dominance matrix, peeled the same way (O(N^2) memory).
+
+Rows that are not `active` (NaN objectives, eliminated duplicates) take no part in the sort
+and are placed on one extra front after all others, so they never dominate, never poison a
+comparison, and are the last to survive.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+__all__ = ["nondominated_rank", "constrained_rank"]
+
+
+def _peel_two_objectives(
+    f: jax.Array, active: jax.Array, n_stop: int
+) -> tuple[jax.Array, jax.Array]:
+    """Front index of each active row of a (N, 2) set; -1 for rows not ranked."""
+    n = f.shape[0]
+    order = jnp.lexsort((f[:, 1], f[:, 0]))
+    f1, f2 = f[order, 0], f[order, 1]
+    remaining = active[order]
+    # Exact duplicates do not dominate each other: compare a point only with the points
+    # sorted before its group of duplicates (which are contiguous after the lexsort).
+    same_as_prev = jnp.concatenate(
+        [jnp.zeros(1, bool), (f1[1:] == f1[:-1]) & (f2[1:] == f2[:-1])]
+    )
+    positions = jnp.arange(n)
+    group_start = lax.cummax(jnp.where(same_as_prev, 0, positions))
+    rank_sorted = jnp.full(n, -1, jnp.int32)
+
+    def cond(carry):
+        remaining, _, front, n_ranked = carry
+        return jnp.any(remaining) & (n_ranked < n_stop)
+
+    def body(carry):
+        remaining, rank_sorted, front, n_ranked = carry
+        running_min = lax.cummin(jnp.where(remaining, f2, jnp.inf))
+        min_before_group = jnp.where(
+            group_start > 0, running_min[jnp.maximum(group_start - 1, 0)], jnp.inf
+        )
+        on_front = remaining & (min_before_group > f2)
+        rank_sorted = jnp.where(on_front, front, rank_sorted)
+        return (
+            remaining & ~on_front,
+            rank_sorted,
+            front + 1,
+            n_ranked + jnp.sum(on_front, dtype=jnp.int32),
+        )
+
+    _, rank_sorted, n_fronts, _ = lax.while_loop(
+        cond, body, (remaining, rank_sorted, jnp.int32(0), jnp.int32(0))
+    )
+    return jnp.zeros(n, jnp.int32).at[order].set(rank_sorted), n_fronts
+
+
+def _peel_dominance_matrix(
+    f: jax.Array, active: jax.Array, n_stop: int
+) -> tuple[jax.Array, jax.Array]:
+    """Front index of each active row of a (N, M) set from the dominance matrix; -1 if unranked."""
+    n = f.shape[0]
+    # dominates[i, j]: row i is no worse in every objective and better in one.
+    no_worse = jnp.all(f[:, None, :] <= f[None, :, :], axis=-1)
+    better = jnp.any(f[:, None, :] < f[None, :, :], axis=-1)
+    dominates = no_worse & better & active[:, None] & active[None, :]
+    rank = jnp.full(n, -1, jnp.int32)
+
+    def cond(carry):
+        remaining, _, front, n_ranked = carry
+        return jnp.any(remaining) & (n_ranked < n_stop)
+
+    def body(carry):
+        remaining, rank, front, n_ranked = carry
+        dominated = jnp.any(dominates & remaining[:, None], axis=0)
+        on_front = remaining & ~dominated
+        rank = jnp.where(on_front, front, rank)
+        return remaining & ~on_front, rank, front + 1, n_ranked + jnp.sum(on_front, dtype=jnp.int32)
+
+    _, rank, n_fronts, _ = lax.while_loop(cond, body, (active, rank, jnp.int32(0), jnp.int32(0)))
+    return rank, n_fronts
+
+
+def _peel(f, active, n_stop, method):
+    if method == "auto":
+        method = "sort" if f.shape[1] == 2 else "matrix"
+    if method == "sort":
+        if f.shape[1] != 2:
+            raise ValueError(f"method='sort' needs 2 objectives, got f with shape {f.shape}")
+        return _peel_two_objectives(f, active, n_stop)
+    if method == "matrix":
+        return _peel_dominance_matrix(f, active, n_stop)
+    raise ValueError(f"method must be 'auto', 'sort' or 'matrix', got {method!r}")
+
+
+def nondominated_rank(
+    f: jax.Array,
+    *,
+    active: jax.Array | None = None,
+    n_stop: int | None = None,
+    method: str = "auto",
+) -> jax.Array:
+    """Pareto front index of each row (0 = non-dominated), minimizing every objective.
+
+    Args:
+        f: (N, M) objective values. Rows with a NaN or an infinite entry count as worst.
+        active: optional (N,) bool; inactive rows are treated like NaN rows.
+        n_stop: stop peeling once at least this many rows are ranked (survival needs no more);
+            rows left over share the next front index. None ranks everything.
+        method: "sort" (2 objectives only, O(N log N) memory O(N)), "matrix" (dominance
+            matrix, any M) or "auto" ("sort" when M == 2).
+
+    Returns:
+        (N,) int32 front indices; invalid and inactive rows share one front after all others.
+    """
+    f = jnp.asarray(f)
+    n = f.shape[0]
+    valid = jnp.all(jnp.isfinite(f), axis=1)
+    if active is not None:
+        valid = valid & active
+    f_clean = jnp.where(valid[:, None], f, 0.0)
+    rank, n_fronts = _peel(f_clean, valid, n if n_stop is None else n_stop, method)
+    n_unranked_valid = jnp.sum(valid & (rank < 0))
+    last = n_fronts + (n_unranked_valid > 0)
+    rank = jnp.where(valid & (rank < 0), n_fronts, rank)
+    return jnp.where(valid, rank, last).astype(jnp.int32)
+
+
+def constrained_rank(
+    f: jax.Array,
+    violation: jax.Array | None,
+    excluded: jax.Array,
+    *,
+    n_stop: int | None = None,
+    method: str = "auto",
+) -> jax.Array:
+    """Front index under Deb's constrained domination (Deb et al. 2002, sec. IV-A).
+
+    Feasible rows (violation <= 0) are ranked by Pareto dominance first; infeasible rows follow,
+    one front per distinct violation value, lower violation first (an infeasible row dominates
+    another exactly when its violation is lower). Excluded rows (duplicates) and rows with a
+    NaN objective or violation share one last front.
+
+    Args:
+        f: (N, M) objective values.
+        violation: (N,) sum of positive constraint values, 0 when feasible; None when the
+            problem has no constraints (skips the violation sort).
+        excluded: (N,) bool, rows to place last regardless of their values.
+        n_stop: as in `nondominated_rank`, for the feasible rows.
+        method: as in `nondominated_rank`.
+
+    Returns:
+        (N,) int32 front indices.
+    """
+    n = f.shape[0]
+    valid = jnp.all(jnp.isfinite(f), axis=1) & ~excluded
+    if violation is None:
+        f_clean = jnp.where(valid[:, None], f, 0.0)
+        rank, n_fronts = _peel(f_clean, valid, n if n_stop is None else n_stop, method)
+        unranked = valid & (rank < 0)
+        rank = jnp.where(unranked, n_fronts, rank)
+        return jnp.where(valid, rank, n_fronts + jnp.any(unranked)).astype(jnp.int32)
+    valid = valid & ~jnp.isnan(violation)
+    feasible = valid & (violation <= 0)
+    infeasible = valid & (violation > 0)
+    f_clean = jnp.where(feasible[:, None], f, 0.0)
+    rank, n_fronts = _peel(f_clean, feasible, n if n_stop is None else n_stop, method)
+    unranked = feasible & (rank < 0)
+    rank = jnp.where(unranked, n_fronts, rank)
+    base = n_fronts + jnp.any(unranked)
+    # Dense rank of the violation among infeasible rows: equal violations share a front.
+    v = jnp.where(infeasible, violation, jnp.inf)
+    order = jnp.argsort(v)
+    v_sorted = v[order]
+    new_level = jnp.concatenate([jnp.ones(1, bool), v_sorted[1:] != v_sorted[:-1]])
+    level_sorted = jnp.cumsum(new_level) - 1
+    level = jnp.zeros(n, jnp.int32).at[order].set(level_sorted.astype(jnp.int32))
+    n_levels = jnp.where(jnp.any(infeasible), jnp.max(jnp.where(infeasible, level, -1)) + 1, 0)
+    rank = jnp.where(infeasible, base + level, rank)
+    return jnp.where(valid, rank, base + n_levels).astype(jnp.int32)

@@ -1,0 +1,220 @@
+"""Variation operators: SBX crossover, polynomial mutation and evosax's Gaussian mutation.
+
+SBX and polynomial mutation follow pymoo 0.6 (`cross_sbx`, `mut_pm`) so that the defaults
+reproduce pymoo's NSGA-II. The Gaussian mutation is evosax's
+`simple_ga.mutation(key, x, std) = x + std * normal`, with the step size scaled to each
+variable's range and adapted over the run, either by Rechenberg's one-fifth success rule (as
+evosax's MR15_GA) or by log-normal self-adaptation of a per-individual step (as SAMR_GA).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from evosax.algorithms.population_based.simple_ga import mutation as evosax_gaussian_mutation
+
+__all__ = [
+    "uniform_from_bits",
+    "sbx_crossover",
+    "polynomial_mutation",
+    "gaussian_mutation",
+    "one_fifth_rule",
+    "self_adapted_sigma",
+]
+
+
+def _power(base: jax.Array, exponent: float) -> jax.Array:
+    """base ** exponent, by repeated multiplication when the (static) exponent is an integer."""
+    if float(exponent).is_integer():
+        return jax.lax.integer_pow(base, int(exponent))
+    return base**exponent
+
+
+def _sbx_betaq(u: jax.Array, beta: jax.Array, eta: float) -> jax.Array:
+    """Spread factor of the bounded SBX (Deb & Agrawal 1995; Deb's bounded variant)."""
+    alpha = 2.0 - 1.0 / _power(beta, eta + 1.0)
+    inner = jnp.where(u <= 1.0 / alpha, u * alpha, 1.0 / (2.0 - u * alpha))
+    return inner ** (1.0 / (eta + 1.0))
+
+
+def uniform_from_bits(bits: jax.Array, dtype) -> jax.Array:
+    """Uniform numbers in [0, 1) from raw uint32 bits (24-bit resolution, like jax's float32)."""
+    return (bits >> 8).astype(dtype) * 2.0**-24
+
+
+def sbx_crossover(
+    key: jax.Array,
+    parent_1: jax.Array,
+    parent_2: jax.Array,
+    lower: jax.Array,
+    upper: jax.Array,
+    *,
+    prob: float = 0.9,
+    eta: float = 15.0,
+) -> tuple[jax.Array, jax.Array]:
+    """Simulated binary crossover of paired parents, pymoo's defaults.
+
+    Each mating crosses with probability `prob`; then each variable with probability 0.5
+    (skipped where the parents are within 1e-14); the two children are swapped with
+    probability 0.5 per variable and clipped to the bounds.
+
+    Args:
+        key: PRNG key.
+        parent_1, parent_2: (n_matings, n_var) parents.
+        lower, upper: (n_var,) bounds.
+        prob: probability that a mating crosses at all.
+        eta: distribution index.
+
+    Returns:
+        Two (n_matings, n_var) arrays of children.
+    """
+    key_mating, key_var = jax.random.split(key)
+    n_matings = parent_1.shape[0]
+    return sbx_from_bits(
+        jax.random.bits(key_mating, (n_matings,), jnp.uint32),
+        jax.random.bits(key_var, parent_1.shape, jnp.uint32),
+        parent_1, parent_2, lower, upper, prob=prob, eta=eta,
+    )
+
+
+def sbx_from_bits(mating_bits, variable_bits, parent_1, parent_2, lower, upper, *, prob, eta):
+    """`sbx_crossover` on pre-drawn uint32 bits: (n_matings,) and (n_matings, n_var)."""
+    dtype = parent_1.dtype
+    mates = uniform_from_bits(mating_bits, dtype)[:, None] < prob
+    # One 32-bit draw per variable serves three purposes (random numbers dominate the cost at
+    # small populations): bit 31 decides the crossover, bit 30 the swap, the low 24 bits give u.
+    cross = mates & ((variable_bits >> 31) == 1)
+    swap = ((variable_bits >> 30) & 1) == 1
+    u = (variable_bits & 0xFFFFFF).astype(dtype) * 2.0**-24
+    cross = cross & (jnp.abs(parent_1 - parent_2) > 1e-14) & (upper > lower)
+    y1 = jnp.minimum(parent_1, parent_2)
+    y2 = jnp.maximum(parent_1, parent_2)
+    delta = jnp.where(cross, y2 - y1, 1.0)
+    betaq_low = _sbx_betaq(u, 1.0 + 2.0 * (y1 - lower) / delta, eta)
+    betaq_high = _sbx_betaq(u, 1.0 + 2.0 * (upper - y2) / delta, eta)
+    child_low = 0.5 * ((y1 + y2) - betaq_low * delta)
+    child_high = 0.5 * ((y1 + y2) + betaq_high * delta)
+    c1 = jnp.where(cross, jnp.where(swap, child_high, child_low), parent_1)
+    c2 = jnp.where(cross, jnp.where(swap, child_low, child_high), parent_2)
+    return jnp.clip(c1, lower, upper), jnp.clip(c2, lower, upper)
+
+
+def _default_prob_var(n_var: int, prob_var: float | None) -> float:
+    return min(0.5, 1.0 / n_var) if prob_var is None else prob_var
+
+
+def polynomial_mutation(
+    key: jax.Array,
+    x: jax.Array,
+    lower: jax.Array,
+    upper: jax.Array,
+    *,
+    eta: float = 20.0,
+    prob_var: float | None = None,
+) -> jax.Array:
+    """Bounded polynomial mutation (Deb & Goyal 1996) as pymoo's `PM(eta=20)`.
+
+    Args:
+        key: PRNG key.
+        x: (pop, n_var) solutions inside the bounds.
+        lower, upper: (n_var,) bounds.
+        eta: distribution index.
+        prob_var: probability of mutating each variable; None: min(0.5, 1 / n_var).
+
+    Returns:
+        (pop, n_var) mutated solutions, clipped to the bounds.
+    """
+    bits = jax.random.bits(key, x.shape, jnp.uint32)
+    return polynomial_from_bits(bits, x, lower, upper, eta=eta, prob_var=prob_var)
+
+
+def polynomial_from_bits(bits, x, lower, upper, *, eta, prob_var):
+    """`polynomial_mutation` on pre-drawn (pop, n_var) uint32 bits."""
+    prob_var = _default_prob_var(x.shape[1], prob_var)
+    span = jnp.where(upper > lower, upper - lower, 1.0)
+    # One uniform draw r decides whether to mutate (r < prob_var) and, rescaled, gives u.
+    r = uniform_from_bits(bits, x.dtype)
+    mutate = (r < prob_var) & (upper > lower)
+    u = r / prob_var
+    # pymoo's two branches are one formula: u <= 0.5 moves down with (u, delta to lower),
+    # u > 0.5 moves up with (1 - u, delta to upper) and the opposite sign.
+    down = u <= 0.5
+    v = jnp.where(down, u, 1.0 - u)
+    delta = jnp.where(down, x - lower, upper - x) / span
+    val = 2.0 * v + (1.0 - 2.0 * v) * _power(1.0 - delta, eta + 1.0)
+    step = val ** (1.0 / (eta + 1.0)) - 1.0
+    mutated = jnp.clip(x + jnp.where(down, step, -step) * span, lower, upper)
+    return jnp.where(mutate, mutated, x)
+
+
+def gaussian_mutation(
+    key: jax.Array,
+    x: jax.Array,
+    sigma: jax.Array,
+    lower: jax.Array,
+    upper: jax.Array,
+    *,
+    prob_var: float | None = None,
+) -> jax.Array:
+    """evosax's Gaussian mutation with std = sigma * (upper - lower), then clipped.
+
+    Args:
+        key: PRNG key.
+        x: (pop, n_var) solutions.
+        sigma: (pop,) step size of each individual, as a fraction of each variable's range.
+        lower, upper: (n_var,) bounds.
+        prob_var: probability of mutating each variable; None: min(0.5, 1 / n_var), as PM.
+
+    Returns:
+        (pop, n_var) mutated solutions, clipped to the bounds.
+    """
+    key_mask, key_normal = jax.random.split(key)
+    bits = jax.random.bits(key_mask, x.shape, jnp.uint32)
+    return gaussian_from_bits(key_normal, bits, x, sigma, lower, upper, prob_var=prob_var)
+
+
+def gaussian_from_bits(key_normal, bits, x, sigma, lower, upper, *, prob_var):
+    """`gaussian_mutation` with the mutation mask from pre-drawn (pop, n_var) uint32 bits."""
+    prob_var = _default_prob_var(x.shape[1], prob_var)
+    mutate = uniform_from_bits(bits, x.dtype) < prob_var
+    std = jnp.where(mutate, sigma[:, None] * (upper - lower), 0.0)
+    # evosax draws its normal in jax's default float; keep the population's dtype.
+    mutated = evosax_gaussian_mutation(key_normal, x, std).astype(x.dtype)
+    return jnp.clip(mutated, lower, upper)
+
+
+def one_fifth_rule(
+    sigma: jax.Array,
+    success_rate: jax.Array,
+    *,
+    factor: float = 1.2,
+    target: float = 0.2,
+    sigma_min: float = 1e-5,
+    sigma_max: float = 0.5,
+) -> jax.Array:
+    """Rechenberg's one-fifth rule (as evosax's MR15_GA, with a gentler factor than its 2).
+
+    Success is an offspring surviving into the next population; the step grows when more than
+    `target` of the offspring survive and shrinks otherwise.
+    """
+    sigma = jnp.where(success_rate > target, sigma * factor, sigma / factor)
+    return jnp.clip(sigma, sigma_min, sigma_max)
+
+
+def self_adapted_sigma(
+    key: jax.Array,
+    sigma_parent_1: jax.Array,
+    sigma_parent_2: jax.Array,
+    *,
+    tau: float,
+    sigma_min: float = 1e-5,
+    sigma_max: float = 0.5,
+) -> jax.Array:
+    """Log-normal self-adaptation: child step = geometric mean of its parents' * exp(tau N(0,1)).
+
+    Selection then keeps the steps that produced surviving offspring (Schwefel's (mu + lambda)
+    self-adaptation; evosax's SAMR_GA uses the same idea with a uniform exponent).
+    """
+    base = jnp.sqrt(sigma_parent_1 * sigma_parent_2)
+    sigma = base * jnp.exp(tau * jax.random.normal(key, base.shape, base.dtype))
+    return jnp.clip(sigma, sigma_min, sigma_max)

@@ -1,0 +1,289 @@
+"""The paper's studies end to end: the optimization with its outputs, and ``reproduce``.
+
+This is where the pieces meet: settings → problem → NSGA-II (checkpointed, resumable) →
+gradient polish → severe conditions (Table 5) → files and figures. Everything is computed
+first and written last, atomically, so an interrupted run leaves its last checkpoint and
+nothing that looks finished.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from qcm_jax import criteria, io, nsga2, scenario as sc_lib, selection, tables
+from qcm_jax.optimize import (
+    DesignProblem,
+    evaluate_designs,
+    nondominated,
+    optimize,
+    pareto_polish,
+)
+from qcm_jax.vehicle import stiffness_damping
+
+__all__ = ["problem_from_settings", "run_nsga", "grid_front", "optimize_study", "hypervolume"]
+
+CHECKPOINT = "checkpoint.npz"
+CHECKPOINT_ONE_ROAD = "checkpoint_one_road.npz"
+
+
+def problem_from_settings(settings: dict, *, n_seeds: int | None = None) -> DesignProblem:
+    """The :class:`~qcm_jax.optimize.DesignProblem` that ``settings`` describe."""
+    o, s = settings["optimize"], settings["simulation"]
+    return DesignProblem(
+        scenario=sc_lib.build_scenario(settings),
+        fn_bounds=(o["fn_min"], o["fn_max"]),
+        xi_bounds=(o["xi_min"], o["xi_max"]),
+        n_seeds=s["seeds"] if n_seeds is None else n_seeds,
+        statistic=o["statistic"],
+        quantile=o["quantile"],
+        constrained=o["constrained"],
+        method=s["method"],
+        dtype="float64" if s["x64"] else "float32",
+    )
+
+
+def hypervolume(f, ref) -> float:
+    """Exact 2-D hypervolume (m/s²·N) of the points ``f (n, 2)`` against ``ref (2,)``."""
+    f = np.asarray(f, np.float64)
+    if f.size == 0:
+        return 0.0
+    return float(nsga2.hypervolume_2d(f, np.asarray(ref, np.float64)))
+
+
+def _statistic(values: np.ndarray, problem: DesignProblem) -> np.ndarray:
+    if problem.statistic == "mean" or values.shape[0] == 1:
+        return values.mean(0)
+    return np.quantile(values, problem.quantile, axis=0)
+
+
+def evaluate_front(problem: DesignProblem, seeds, x):
+    """Objectives of designs ``x (n, 2)`` by :func:`simulate`: (stat f (n, 2), per-seed sd)."""
+    m = evaluate_designs(problem.scenario, x[:, 0], x[:, 1], seeds, method=problem.method,
+                         dtype=np.dtype(problem.dtype))
+    acc = np.asarray(m.acc_rms, np.float64)
+    fdyn = np.asarray(m.fdyn_rms, np.float64)
+    f = np.stack([_statistic(acc, problem), _statistic(fdyn, problem)], -1)
+    sd = np.stack([acc.std(0), fdyn.std(0)], -1)
+    return f, sd
+
+
+def run_nsga(problem, seeds, *, pop_size, n_generations, ga_seed, checkpoint: Path | None,
+             checkpoint_every: int, resume: bool, meta: dict, on_generation=None):
+    """NSGA-II with atomic checkpoints; resumes from ``checkpoint`` when asked and present.
+
+    Returns:
+        ``(result, history)`` where history holds every generation of the whole run
+        (``generation, hypervolume, n_fronts, spread`` arrays), resumed part included.
+    """
+    state = None
+    past = {k: np.zeros(0) for k in ("generation", "hypervolume", "n_fronts", "spread")}
+    if resume and checkpoint is not None and checkpoint.exists():
+        arrays, saved = io.load_checkpoint(checkpoint)
+        if saved.get("problem") != meta["problem"]:
+            raise ValueError(f"--resume {checkpoint.parent}: the checkpoint is of another "
+                             "problem (settings differ)")
+        state = nsga2.state_from_arrays({k: v for k, v in arrays.items()
+                                         if not k.startswith("history_")})
+        past = {k: arrays[f"history_{k}"] for k in past}
+    records = {k: list(v) for k, v in past.items()}
+
+    def callback(generation, st):
+        records["generation"].append(int(st.generation))
+        records["hypervolume"].append(float(st.hypervolume))
+        records["n_fronts"].append(int(st.n_fronts))
+        records["spread"].append(float(st.spread))
+        if checkpoint is not None and (generation % checkpoint_every == 0
+                                       or generation == n_generations):
+            arrays = nsga2.state_to_arrays(st)
+            arrays.update({f"history_{k}": np.asarray(v) for k, v in records.items()})
+            io.save_checkpoint(checkpoint, arrays, {**meta, "generation": int(generation)})
+        if on_generation is not None:
+            on_generation(1)
+        return False
+
+    result = optimize(problem, seeds, pop_size=pop_size, n_generations=n_generations,
+                      ga_seed=ga_seed, callback=callback, state=state)
+    history = {k: np.asarray(v) for k, v in records.items()}
+    return result, history
+
+
+def grid_front(problem: DesignProblem, seeds, n_fn: int = 300, n_xi: int = 160):
+    """Non-dominated subset of a dense grid sweep of the same problem: (x, f, n_designs)."""
+    fn = np.linspace(*problem.fn_bounds, n_fn)
+    xi = np.linspace(*problem.xi_bounds, n_xi)
+    F, X = np.meshgrid(fn, xi, indexing="ij")
+    x = np.stack([F.ravel(), X.ravel()], -1)
+    f, _ = evaluate_front(problem, seeds, x)
+    if problem.constrained:
+        limit = criteria.safety_limit(problem.scenario.vehicle.static_load)
+        ok = (f[:, 0] < criteria.COMFORT_LIMIT) & (f[:, 1] < limit)
+        x, f = x[ok], f[ok]
+    mask = nondominated(f)
+    order = np.argsort(f[mask, 0])
+    return x[mask][order], f[mask][order], F.size
+
+
+def _front_columns(problem, x, f, sd, polished):
+    k_s, b_s = stiffness_damping(problem.scenario.vehicle.sprung_mass, x[:, 0], x[:, 1])
+    static = problem.scenario.vehicle.static_load
+    return {
+        "f_ns": x[:, 0], "xi": x[:, 1], "k_s": k_s, "b_s": b_s,
+        "acc_rms": f[:, 0], "fdyn_rms": f[:, 1],
+        "safety_margin": criteria.safety_margin(f[:, 1], static),
+        "comfort": criteria.comfort_label(f[:, 0]),
+        "acc_rms_sd": sd[:, 0], "fdyn_rms_sd": sd[:, 1], "polished": polished,
+    }
+
+
+def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, grid=(300, 160),
+                   figures: bool = True, polish: bool | None = None, progress=None,
+                   command=None) -> dict:
+    """The ``qcm-jax optimize`` run: Pareto set, history, Fig. 8, Table 5; returns a summary.
+
+    Args:
+        settings: validated settings (:mod:`qcm_jax.scenario`).
+        out: output folder (already prepared), or None to write nothing.
+        resume: continue from the checkpoints in ``out``.
+        grid: (n_fn, n_xi) of the reference grid sweep, or None to skip it.
+        progress: optional ``callback(n)`` called per generation.
+    """
+    t_start = time.perf_counter()
+    o = settings["optimize"]
+    seeds = sc_lib.road_seeds(settings)
+    problem = problem_from_settings(settings)
+    polish = o["polish"] if polish is None else polish
+    meta = io.run_meta(settings, seeds=seeds.tolist(), command=command)
+    meta["command_name"] = "optimize"
+    meta["problem"] = repr(problem) + f" seeds={seeds.tolist()} pop={o['pop']} " \
+        f"ga_seed={o['ga_seed']} version={meta.get('version')}"
+    runs = [("main", problem, seeds, CHECKPOINT)]
+    if len(seeds) > 1:  # also the paper's one-road front, for the figure
+        one = problem._replace(n_seeds=1)
+        runs.append(("one_road", one, seeds[:1], CHECKPOINT_ONE_ROAD))
+    fronts = {}
+    for name, prob, sd_seeds, ckpt in runs:
+        run_meta = {**meta, "problem": meta["problem"] + f" run={name}"}
+        result, history = run_nsga(
+            prob, sd_seeds, pop_size=o["pop"], n_generations=o["generations"],
+            ga_seed=o["ga_seed"], checkpoint=None if out is None else out / ckpt,
+            checkpoint_every=o["checkpoint_every"], resume=resume, meta=run_meta,
+            on_generation=progress,
+        )
+        x = np.asarray(result.x, np.float64)
+        f, sd = evaluate_front(prob, sd_seeds, x)
+        fronts[name] = dict(x=x, f=f, sd=sd, history=history, problem=prob, seeds=sd_seeds)
+    main = fronts["main"]
+    x, f, sd = main["x"], main["f"], main["sd"]
+    polished = np.zeros(len(x), bool)
+    hv_info = {}
+    ref_grid = gf = None
+    if grid is not None:
+        _, gf, n_grid = grid_front(problem, seeds, *grid)
+        ref_grid = gf.max(axis=0) * 1.1
+        hv_info.update(grid_designs=int(n_grid), grid_front_points=int(len(gf)),
+                       hv_grid=hypervolume(gf, ref_grid))
+    ref = ref_grid if ref_grid is not None else f.max(axis=0) * 1.1
+    hv_info["hv_nsga2"] = hypervolume(f, ref)
+    if polish:
+        x2, _, moved = pareto_polish(problem, seeds, x, f)
+        f2, sd2 = evaluate_front(problem, seeds, x2)
+        # keep a move only if, re-evaluated exactly as the rest, it still dominates
+        keep = moved & (f2 <= f).all(1) & (f2 < f).any(1)
+        x, f, sd = np.where(keep[:, None], x2, x), np.where(keep[:, None], f2, f), \
+            np.where(keep[:, None], sd2, sd)
+        polished = keep
+        hv_info["hv_polished"] = hypervolume(f, ref)
+        hv_info["polished_points"] = int(keep.sum())
+    mask = nondominated(f)
+    order = np.argsort(f[mask, 0], kind="stable")
+    x, f, sd, polished = x[mask][order], f[mask][order], sd[mask][order], polished[mask][order]
+    hv_info["hv_final"] = hypervolume(f, ref)
+    hv_info["ref_point"] = [float(r) for r in ref]
+    if "hv_grid" in hv_info:
+        hv_info["hv_ratio_to_grid"] = hv_info["hv_final"] / hv_info["hv_grid"]
+    pareto = _front_columns(problem, x, f, sd, polished)
+
+    base = problem.scenario
+    dtype = np.dtype(problem.dtype)
+    evals = selection.evaluate_conditions(base, pareto["k_s"], pareto["b_s"], seeds,
+                                          method=problem.method, dtype=dtype)
+    t5, best, rule = selection.table5_columns(pareto["f_ns"], pareto["xi"], pareto["k_s"],
+                                              pareto["b_s"], evals, base.vehicle.static_load)
+    recommended = {k: float(pareto[k][best]) for k in ("f_ns", "xi", "k_s", "b_s")}
+    summary = {
+        "front_points": int(len(x)), "recommended": recommended, "rule": rule,
+        "hypervolume": hv_info, "seconds": time.perf_counter() - t_start,
+        "recommended_row": int(best) + 1,
+    }
+    if out is not None:
+        history = main["history"]
+        io.write_csv(out / "pareto.csv", pareto)
+        io.write_csv(out / "history.csv", history)
+        io.write_csv(out / "table5.csv", t5)
+        io.atomic_write_text(out / "table5.md", _table5_markdown(t5, best, rule, base))
+        if figures:
+            _pareto_figure(out, fronts, f, gf, recommended, settings, best)
+        meta_out = {**meta, "summary": summary}
+        io.write_json(out / "run.json", meta_out)
+        io.write_json(out / "meta.json", meta)
+    summary["pareto"] = pareto
+    summary["table5"] = t5
+    summary["fronts"] = fronts
+    return summary
+
+
+def _pareto_figure(out, fronts, f, gf, recommended, settings, best):
+    from qcm_jax import plots
+
+    seeds = fronts["main"]["seeds"]
+    s = settings["simulation"]
+    title = (f"K = {settings['road']['k']:g}, v = {s['speed']:g} m/s, "
+             f"L = {settings['road']['length']:g} m, pop {settings['optimize']['pop']}, "
+             f"{settings['optimize']['generations']} generations")
+    label = ("NSGA-II front (one road)" if len(seeds) == 1
+             else f"robust front ({settings['optimize']['statistic']} over {len(seeds)} roads)")
+    curves = [(label, f[:, 0], f[:, 1])]
+    if "one_road" in fronts:
+        o = fronts["one_road"]
+        curves.append((f"one-road front (seed {int(o['seeds'][0])})", o["f"][:, 0], o["f"][:, 1]))
+    reference = None if gf is None else ("front of a dense grid sweep", gf[:, 0], gf[:, 1])
+    highlight = (f"recommended: f_ns = {recommended['f_ns']:.2f} Hz, ξ_s = {recommended['xi']:.2f}",
+                 f[best, 0], f[best, 1])
+    fig = plots.plot_pareto(curves, reference=reference, highlight=highlight,
+                            title=title)
+    io.save_figure(fig, out / "fig8_pareto.png")
+    h = fronts["main"]["history"]
+    if len(h["generation"]):
+        fig = plots.plot_history(h["generation"], h["hypervolume"], h["n_fronts"],
+                                 title=f"NSGA-II convergence: {title}")
+        io.save_figure(fig, out / "history.png")
+
+
+def _table5_markdown(t5, best, rule, base) -> str:
+    names = ["n", "f_ns", "xi", "k_s", "b_s"]
+    heads = ["n", "f_ns (Hz)", "ξ_s", "k_s (N/m)", "b_s (N·s/m)"]
+    cols = dict(t5)
+    for cond, _, _ in selection.CONDITIONS:
+        cols[f"acc_txt_{cond}"] = [f"{a:.3f}{m}" for a, m in zip(t5[f"acc_{cond}"],
+                                                                    t5[f"comfort_{cond}"])]
+        cols[f"fdyn_txt_{cond}"] = [f"{v:.1f}{m}" for v, m in zip(t5[f"fdyn_{cond}"],
+                                                                    t5[f"unsafe_{cond}"])]
+        names += [f"acc_txt_{cond}", f"fdyn_txt_{cond}"]
+        text = selection.CONDITION_TEXT[cond]
+        heads += [f"z̈_s {text} (m/s²)", f"F_dyn {text} (N)"]
+    names += ["rank"]
+    heads += ["rank"]
+    return (
+        "# Table 5: the Pareto set under severe conditions\n\n"
+        f"Normal condition: K = {base.road.k:g}, v = {base.speed:g} m/s. Comfort marks as the "
+        "paper: none < 0.315, * < 0.63, ** < 0.8, *** < 1.25 m/s²; F_dyn marked * above "
+        f"{criteria.safety_limit(base.vehicle.static_load):g} N.\n\n"
+        + tables.markdown_table(cols, names, heads, {"f_ns": ".3f", "xi": ".3f", "k_s": ".0f",
+                                                     "b_s": ".0f"})
+        + f"\n**Recommended:** row {best + 1} — f_ns = {t5['f_ns'][best]:.3f} Hz, "
+        f"ξ_s = {t5['xi'][best]:.3f}, k_s = {t5['k_s'][best]:.0f} N/m, "
+        f"b_s = {t5['b_s'][best]:.0f} N·s/m.\n\nRule: {rule}.\n"
+    )

@@ -1,0 +1,444 @@
+"""NSGA-II against brute-force numpy references, ZDT/SRN fronts, determinism and resume."""
+
+from __future__ import annotations
+
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from qcm_jax import nsga2
+from qcm_jax.nsga2 import _problems as problems
+from qcm_jax.nsga2._algorithm import _step_jit
+
+# ---------------------------------------------------------------------------------------------
+# Brute-force references (O(N^2) Python loops, written independently of the package)
+# ---------------------------------------------------------------------------------------------
+
+
+def brute_dominates(a, b, cv_a=0.0, cv_b=0.0):
+    """Deb's constrained domination; plain Pareto dominance when both violations are 0."""
+    if cv_a <= 0 and cv_b > 0:
+        return True
+    if cv_a > 0 and cv_b > 0:
+        return cv_a < cv_b
+    if cv_a > 0 and cv_b <= 0:
+        return False
+    return bool(np.all(a <= b) and np.any(a < b))
+
+
+def brute_ranks(f, cv=None, invalid=None):
+    """Peel fronts one by one; invalid rows (NaN) on one extra front at the end."""
+    n = len(f)
+    cv = np.zeros(n) if cv is None else cv
+    invalid = ~np.all(np.isfinite(f), axis=1) if invalid is None else invalid
+    dominates = [[brute_dominates(f[i], f[j], cv[i], cv[j]) for j in range(n)] for i in range(n)]
+    rank = np.full(n, -1)
+    remaining = [i for i in range(n) if not invalid[i]]
+    front = 0
+    while remaining:
+        current = [j for j in remaining if not any(dominates[i][j] for i in remaining)]
+        for j in current:
+            rank[j] = front
+        remaining = [j for j in remaining if j not in current]
+        front += 1
+    rank[invalid] = front
+    return rank
+
+
+def brute_crowding(f, rank):
+    f = np.where(np.isfinite(f), f, 0.0)
+    distance = np.zeros(len(f))
+    for r in np.unique(rank):
+        members = np.flatnonzero(rank == r)
+        for m in range(f.shape[1]):
+            values = f[members, m]
+            order = members[np.argsort(values, kind="stable")]
+            span = values.max() - values.min()
+            for k, i in enumerate(order):
+                if k == 0 or k == len(order) - 1:
+                    distance[i] = np.inf
+                elif span > 0:
+                    distance[i] += (f[order[k + 1], m] - f[order[k - 1], m]) / span
+    return distance
+
+
+def brute_hypervolume(points, ref):
+    """Inclusion-exclusion over all subsets of the boxes [p, ref]."""
+    points = [p for p in points if np.all(p < ref)]
+    total = 0.0
+    for size in range(1, len(points) + 1):
+        for subset in itertools.combinations(points, size):
+            corner = np.max(subset, axis=0)
+            total += (-1) ** (size + 1) * np.prod(ref - corner)
+    return total
+
+
+def random_sets(n_obj, seed):
+    """Random objective sets with ties, duplicates, a single point, one front and NaN rows."""
+    rng = np.random.default_rng(seed)
+    sets = [rng.random((40, n_obj))]
+    ties = rng.integers(0, 4, (40, n_obj)).astype(float)  # many ties and exact duplicates
+    sets.append(ties)
+    sets.append(rng.random((1, n_obj)))
+    if n_obj == 2:
+        t = np.sort(rng.random(40))
+        sets.append(np.stack([t, 1.0 - t], axis=1))  # all on one front
+    else:
+        w = rng.random((40, n_obj))
+        sets.append(w / w.sum(axis=1, keepdims=True))  # a simplex: one front
+    with_nan = rng.random((40, n_obj))
+    with_nan[[3, 7, 11], rng.integers(0, n_obj, 3)] = np.nan
+    with_nan[5] = np.inf
+    sets.append(with_nan)
+    return sets
+
+
+# ---------------------------------------------------------------------------------------------
+# Sorting, crowding, indicators
+# ---------------------------------------------------------------------------------------------
+
+
+rank_jit = jax.jit(nsga2.nondominated_rank, static_argnames=("method", "n_stop"))
+crowding_jit = jax.jit(nsga2.crowding_distance)
+
+
+@pytest.mark.parametrize("n_obj", [2, 3])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_ranks_and_crowding_match_brute_force(n_obj, seed):
+    for f in random_sets(n_obj, seed):
+        expected_rank = brute_ranks(f)
+        methods = ["sort", "matrix"] if n_obj == 2 else ["matrix"]
+        for method in methods:
+            rank = np.asarray(rank_jit(jnp.asarray(f, jnp.float32), method=method))
+            np.testing.assert_array_equal(rank, expected_rank, err_msg=f"{method}\n{f}")
+        crowding = np.asarray(crowding_jit(jnp.asarray(f, jnp.float32), rank))
+        expected = brute_crowding(f.astype(np.float32), expected_rank)
+        np.testing.assert_allclose(crowding, expected, rtol=1e-5, atol=1e-6)
+        assert not np.any(np.isnan(crowding))
+
+
+def test_constrained_rank_matches_constrained_domination():
+    rng = np.random.default_rng(3)
+    f = rng.integers(0, 5, (60, 2)).astype(float)
+    cv = np.where(rng.random(60) < 0.5, 0.0, rng.integers(1, 6, 60).astype(float))
+    excluded = np.zeros(60, bool)
+    excluded[[2, 9]] = True
+    f[4, 0] = np.nan
+    invalid = excluded | np.isnan(f).any(axis=1)
+    expected = brute_ranks(f, cv, invalid)
+    rank = nsga2.constrained_rank(jnp.asarray(f), jnp.asarray(cv), jnp.asarray(excluded))
+    np.testing.assert_array_equal(np.asarray(rank), expected)
+
+
+def test_early_stop_keeps_the_first_fronts():
+    f = np.random.default_rng(4).random((200, 2))
+    full = np.asarray(rank_jit(jnp.asarray(f)))
+    stopped = np.asarray(rank_jit(jnp.asarray(f), n_stop=50))
+    k = stopped.max()  # the rows left unranked share front k
+    assert np.sum(full < k) >= 50
+    np.testing.assert_array_equal(stopped[full < k], full[full < k])
+    assert np.all(stopped[full >= k] == k)
+
+
+def test_hypervolume_2d_matches_inclusion_exclusion():
+    rng = np.random.default_rng(5)
+    ref = np.array([1.1, 1.2])
+    hv_jit = jax.jit(nsga2.hypervolume_2d)
+    for _ in range(20):
+        n = rng.integers(1, 9)
+        points = rng.random((n, 2)) * 1.3  # some outside the reference box
+        if n > 2:
+            points[1] = points[0]  # a duplicate
+        expected = brute_hypervolume(points, ref)
+        # Padded to 8 rows with masked-out garbage, so one compilation serves every n.
+        padded = np.concatenate([points, rng.random((8 - n, 2)) * 0.1])
+        mask = np.arange(8) < n
+        hv = float(hv_jit(jnp.asarray(padded), jnp.asarray(ref), jnp.asarray(mask)))
+        assert hv == pytest.approx(expected, rel=1e-5, abs=1e-7)
+    # NaN rows and masked rows add nothing.
+    points = np.array([[0.2, 0.5], [np.nan, 0.1], [0.5, 0.2]])
+    hv = nsga2.hypervolume_2d(jnp.asarray(points), jnp.asarray(ref))
+    assert float(hv) == pytest.approx(brute_hypervolume(points[[0, 2]], ref), rel=1e-6)
+    masked = nsga2.hypervolume_2d(jnp.asarray(points), ref, mask=jnp.array([True, True, False]))
+    assert float(masked) == pytest.approx(brute_hypervolume(points[[0]], ref), rel=1e-6)
+
+
+def test_hypervolume_of_the_analytic_zdt_fronts():
+    # Published values of the continuous fronts at (1.1, 1.1).
+    ref = jnp.array([1.1, 1.1])
+    for front, value in [
+        (problems.zdt1_front(20_000), 0.8767),
+        (problems.zdt2_front(20_000), 0.5433),
+        (problems.zdt3_front(200_000), 1.3318),
+    ]:
+        assert float(nsga2.hypervolume_2d(jnp.asarray(front), ref)) == pytest.approx(
+            value, abs=2e-4
+        )
+
+
+def test_spread_of_even_and_clustered_fronts():
+    even = np.stack([np.linspace(0, 1, 11), np.linspace(1, 0, 11)], axis=1)
+    assert float(nsga2.spread(jnp.asarray(even), jnp.ones(11, bool))) == pytest.approx(0, abs=1e-6)
+    gaps = np.array([0.1, 0.1, 0.5, 0.1])
+    t = np.concatenate([[0.0], np.cumsum(gaps)])
+    clustered = np.stack([t, -t], axis=1) * np.sqrt(0.5)
+    d = gaps
+    expected = np.sum(np.abs(d - d.mean())) / (len(d) * d.mean())
+    value = float(nsga2.spread(jnp.asarray(clustered), jnp.ones(5, bool)))
+    assert value == pytest.approx(expected, rel=1e-5)
+
+
+def test_duplicate_rows_keep_first_occurrence():
+    rng = np.random.default_rng(6)
+    x = rng.random((30, 5)).astype(np.float32)
+    x[[7, 12, 29]] = x[3]
+    x[20] = x[15]
+    expected = np.zeros(30, bool)
+    expected[[7, 12, 29, 20]] = True
+    np.testing.assert_array_equal(np.asarray(nsga2.duplicate_rows(jnp.asarray(x))), expected)
+
+
+def test_controlled_elitism_caps_the_first_front():
+    # 200 rows: 120 on front 0, 50 on front 1, 30 on front 2; keep 100 with p = 0.35.
+    rank = np.repeat([0, 1, 2], [120, 50, 30])
+    crowding = np.random.default_rng(7).random(200)
+    keep = np.asarray(nsga2.survivors(jnp.asarray(rank), jnp.asarray(crowding), 100, 0.35))
+    assert len(set(keep)) == 100
+    assert np.sum(rank[keep] == 0) == 35  # quota floor(0.35 * 100)
+    plain = np.asarray(nsga2.survivors(jnp.asarray(rank), jnp.asarray(crowding), 100))
+    assert np.all(rank[plain] == 0)
+    # Within the first front, the most isolated rows are the ones kept.
+    kept_front = keep[rank[keep] == 0]
+    assert np.min(crowding[kept_front]) >= np.sort(crowding[:120])[-35]
+
+
+def test_tournament_prefers_rank_then_crowding():
+    rank = jnp.array([0, 1, 0, 2])
+    crowding = jnp.array([1.0, 5.0, 2.0, 9.0])
+    winners = np.asarray(nsga2.binary_tournament(jax.random.key(0), rank, crowding))
+    # Every individual enters two tournaments; the worst-ranked one can never win.
+    assert winners.shape == (4,)
+    assert 3 not in winners
+
+
+# ---------------------------------------------------------------------------------------------
+# Whole runs
+# ---------------------------------------------------------------------------------------------
+
+ZDT_LOWER, ZDT_UPPER = problems.zdt_bounds(30)
+
+
+@pytest.mark.parametrize(
+    "objective, threshold",
+    [(problems.zdt1, 0.86), (problems.zdt2, 0.52), (problems.zdt3, 1.30)],
+    ids=["zdt1", "zdt2", "zdt3"],
+)
+def test_zdt_hypervolume(objective, threshold):
+    result = nsga2.minimize(
+        objective, ZDT_LOWER, ZDT_UPPER, pop_size=100, n_generations=200, ref_point=[1.1, 1.1]
+    )
+    hv = float(nsga2.hypervolume_2d(jnp.asarray(result.f), jnp.array([1.1, 1.1])))
+    assert hv >= threshold
+    assert result.history.hypervolume[-1] == pytest.approx(hv, rel=1e-5)
+    assert np.all(np.diff(result.f[:, 0]) > 0)  # sorted, no duplicates
+    assert len(np.unique(result.x, axis=0)) == len(result.x)
+    assert result.history.hypervolume.shape == (200,)
+
+
+@pytest.mark.slow
+def test_zdt1_polynomial_mutation_matches_pymoo_level():
+    result = nsga2.minimize(
+        problems.zdt1, ZDT_LOWER, ZDT_UPPER, n_generations=200, ref_point=[1.1, 1.1],
+        mutation="polynomial",
+    )
+    assert result.history.hypervolume[-1] >= 0.86
+
+
+def test_srn_lands_on_its_front():
+    reference = problems.srn_front(1000)
+    result = nsga2.minimize(
+        problems.srn, problems.SRN_LOWER, problems.SRN_UPPER, constraints=problems.srn_constraints,
+        pop_size=100, n_generations=150, seed=1,
+    )
+    g = np.asarray(problems.srn_constraints(jnp.asarray(result.x)))
+    assert np.all(g <= 1e-4)
+    assert np.all(result.violation == 0)
+    scale = reference.max(axis=0) - reference.min(axis=0)
+    distance = np.min(
+        np.linalg.norm((result.f[:, None, :] - reference[None]) / scale, axis=-1), axis=1
+    )
+    assert np.max(distance) < 0.01
+    ref = reference.max(axis=0) + 0.1 * scale
+    hv = float(nsga2.hypervolume_2d(jnp.asarray(result.f), jnp.asarray(ref)))
+    hv_ref = float(nsga2.hypervolume_2d(jnp.asarray(reference), jnp.asarray(ref)))
+    assert hv >= 0.98 * hv_ref
+
+
+def test_controlled_elitism_run():
+    result = nsga2.minimize(
+        problems.zdt1, ZDT_LOWER, ZDT_UPPER, pop_size=40, n_generations=100,
+        ref_point=[1.1, 1.1], pareto_fraction=0.35,
+    )
+    rank = np.asarray(result.state.rank)
+    assert np.sum(rank == 0) == int(0.35 * 40)  # the first front holds its quota, no more
+    assert rank.max() >= 2
+    assert result.history.hypervolume[-1] > 0.5
+
+
+def test_nan_objectives_count_as_worst():
+    def partly_nan(x):
+        f = problems.zdt1(x)
+        return jnp.where((x[:, :1] > 0.8), jnp.nan, f)
+
+    result = nsga2.minimize(
+        partly_nan, ZDT_LOWER, ZDT_UPPER, pop_size=40, n_generations=40, ref_point=[1.1, 1.1]
+    )
+    assert np.all(np.isfinite(result.f)) and len(result.f) > 0
+    assert np.all(result.x[:, 0] <= 0.8)
+    assert np.all(np.isfinite(result.history.hypervolume))
+
+
+@pytest.mark.skipif(not jax.config.jax_enable_x64, reason="needs jax_enable_x64")
+def test_float64_run():
+    result = nsga2.minimize(
+        problems.zdt1, ZDT_LOWER, ZDT_UPPER, pop_size=20, n_generations=10, seed=2,
+        dtype=jnp.float64,
+    )
+    assert result.state.x.dtype == jnp.float64 and result.f.dtype == np.float64
+    assert result.state.key.dtype == jnp.uint32
+
+
+def test_float32_stays_float32():
+    result = nsga2.minimize(problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=1, **SMALL)
+    for name in ("x", "f", "violation", "crowding", "sigma", "hypervolume", "spread"):
+        assert getattr(result.state, name).dtype == jnp.float32, name
+
+
+# ---------------------------------------------------------------------------------------------
+# Determinism, resume, compilation
+# ---------------------------------------------------------------------------------------------
+
+SMALL = dict(pop_size=20, n_generations=30, ref_point=[1.1, 1.1])
+
+
+def assert_results_equal(a, b):
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.f, b.f)
+    for name in nsga2.State._fields:
+        np.testing.assert_array_equal(getattr(a.state, name), getattr(b.state, name))
+
+
+def test_same_seed_is_bit_identical_and_seeds_differ():
+    a = nsga2.minimize(problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=3, **SMALL)
+    b = nsga2.minimize(problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=3, **SMALL)
+    assert_results_equal(a, b)
+    for field_a, field_b in zip(a.history, b.history):
+        np.testing.assert_array_equal(field_a, field_b)
+    c = nsga2.minimize(problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=4, **SMALL)
+    assert not np.array_equal(a.state.x, c.state.x)
+
+
+def test_resume_from_npz_checkpoint_equals_uninterrupted_run(tmp_path):
+    full = nsga2.minimize(problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=5, **SMALL)
+    path = tmp_path / "checkpoint.npz"
+
+    def save_and_stop(generation, state):
+        if generation == 12:
+            np.savez(path, **nsga2.state_to_arrays(state))
+            return True
+        return False
+
+    first = nsga2.minimize(
+        problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=5, callback=save_and_stop, **SMALL
+    )
+    assert len(first.history.generation) == 12
+    with np.load(path) as arrays:
+        saved = nsga2.state_from_arrays(arrays)
+    assert int(saved.generation) == 12
+    resumed = nsga2.minimize(problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=5, state=saved, **SMALL)
+    assert_results_equal(full, resumed)
+    np.testing.assert_array_equal(resumed.history.generation, np.arange(13, 31))
+    for name in ("hypervolume", "n_fronts", "spread"):
+        np.testing.assert_array_equal(
+            getattr(resumed.history, name), getattr(full.history, name)[12:]
+        )
+
+
+def test_second_call_does_not_recompile():
+    nsga2.minimize(problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=0, **SMALL)
+    size = _step_jit._cache_size()
+    nsga2.minimize(problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=1, **SMALL)
+    assert _step_jit._cache_size() == size
+
+
+def test_low_level_init_step_equal_minimize():
+    options = nsga2.Options(mutation=nsga2.DEFAULT_MUTATION)
+    state = nsga2.init(
+        jax.random.key(3), problems.zdt1, ZDT_LOWER, ZDT_UPPER, pop_size=20,
+        ref_point=[1.1, 1.1], options=options,
+    )
+    for _ in range(30):
+        state = nsga2.step(state, problems.zdt1, options=options)
+    reference = nsga2.minimize(problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=3, **SMALL)
+    np.testing.assert_array_equal(state.x, reference.state.x)
+
+
+# ---------------------------------------------------------------------------------------------
+# Bad input
+# ---------------------------------------------------------------------------------------------
+
+
+def wrong_rows(x):
+    return jnp.zeros((x.shape[0] + 1, 2))
+
+
+def one_dimensional(x):
+    return x[:, 0]
+
+
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        (dict(lower=np.ones(3), upper=np.ones(3)), "lower"),
+        (dict(lower=np.zeros(3), upper=np.ones(4)), "upper"),
+        (dict(lower=np.zeros((3, 1)), upper=np.ones((3, 1))), "lower"),
+        (dict(pop_size=3), "pop_size"),
+        (dict(pop_size=7), "pop_size"),
+        (dict(pop_size=10.5), "pop_size"),
+        (dict(n_generations=0), "n_generations"),
+        (dict(seed=-1), "seed"),
+        (dict(objective=wrong_rows), "objective"),
+        (dict(objective=one_dimensional), "objective"),
+        (dict(constraints=one_dimensional), "constraints"),
+        (dict(ref_point=[1.0, 2.0, 3.0]), "ref_point"),
+        (dict(mutation="cauchy"), "mutation"),
+        (dict(pareto_fraction=1.5), "pareto_fraction"),
+        (dict(callback="print"), "callback"),
+        (dict(dtype=np.int32), "dtype"),
+    ],
+)
+def test_bad_input_raises_value_error_naming_the_argument(kwargs, name):
+    arguments = dict(objective=problems.zdt1, lower=np.zeros(3), upper=np.ones(3))
+    arguments.update(kwargs)
+    objective = arguments.pop("objective")
+    lower = arguments.pop("lower")
+    upper = arguments.pop("upper")
+    with pytest.raises(ValueError, match=name):
+        nsga2.minimize(objective, lower, upper, n_generations=arguments.pop("n_generations", 2),
+                       **arguments)
+
+
+def test_state_of_another_shape_is_rejected():
+    result = nsga2.minimize(problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=0, **SMALL)
+    with pytest.raises(ValueError, match="state"):
+        nsga2.minimize(problems.zdt1, ZDT_LOWER, ZDT_UPPER, pop_size=40, state=result.state)
+    with pytest.raises(ValueError, match="n_generations"):
+        nsga2.minimize(
+            problems.zdt1, ZDT_LOWER, ZDT_UPPER, pop_size=20, n_generations=10,
+            state=result.state,
+        )
+    with pytest.raises(ValueError, match="arrays"):
+        nsga2.state_from_arrays({"x": np.zeros(3)})
