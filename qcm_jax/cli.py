@@ -82,6 +82,8 @@ _OPTIMIZE = [
     ("--statistic", "optimize", "statistic", "scalar", "mean | quantile over the road seeds"),
     ("--quantile", "optimize", "quantile", "scalar", "quantile for --statistic quantile (0.9)"),
     ("--checkpoint-every", "optimize", "checkpoint_every", "scalar", "generations (10)"),
+    ("--grid-fn", "optimize", "grid_fn", "scalar", "reference grid: f_ns points (300; 0 = none)"),
+    ("--grid-xi", "optimize", "grid_xi", "scalar", "reference grid: ξ_s points (160)"),
 ]
 
 
@@ -154,6 +156,9 @@ def _settings(args, tables) -> dict:
     """Settings from ``--config`` (or the paper's defaults) with the given flags on top."""
     from qcm_jax import config, scenario
 
+    preset = getattr(args, "preset_settings", None)
+    if preset is not None:  # qcm-jax rerun: the settings recorded in meta.json, as they were
+        return scenario.check(preset)
     if getattr(args, "config", None):
         settings = config.load_scenario(args.config, scenario.SCHEMA)
     else:
@@ -587,6 +592,11 @@ def _resume_settings(args, settings, given: bool) -> dict:
     return saved_settings
 
 
+def _grid(settings):
+    o = settings["optimize"]
+    return (o["grid_fn"], o["grid_xi"]) if o["grid_fn"] >= 2 and o["grid_xi"] >= 2 else None
+
+
 def _cmd_optimize(args) -> int:
     from qcm_jax import io, study
     from qcm_jax.progress import Progress
@@ -626,7 +636,7 @@ def _cmd_optimize(args) -> int:
     with Progress(o["generations"] * runs, "optimize", enabled=_progress_enabled(args)) as bar:
         summary = study.optimize_study(
             settings, out_dir if _writer() else None, resume=bool(args.resume),
-            grid=None if args.no_grid else (300, 160), figures=not args.no_figures,
+            grid=None if args.no_grid else _grid(settings), figures=not args.no_figures,
             progress=bar.update, command=[PROG, *sys.argv[1:]],
         )
     if not args.quiet and _writer():
@@ -672,6 +682,26 @@ def _cmd_reproduce(args) -> int:
               f"recommended f_ns = {r['f_ns']:.3f} Hz, ξ_s = {r['xi']:.3f}, "
               f"k_s = {r['k_s']:.0f} N/m, b_s = {r['b_s']:.0f} N·s/m; see report.md")
     return 0
+
+
+def _cmd_rerun(args) -> int:
+    """Run again what made DIR, from its meta.json, into a new folder."""
+    folder = Path(args.dir)
+    meta_file = folder / "meta.json"
+    try:
+        meta = json.loads(meta_file.read_text())
+    except FileNotFoundError:
+        raise UsageError(f"rerun {folder}: no meta.json there") from None
+    except (OSError, ValueError):
+        raise UsageError(f"rerun {folder}: meta.json is unreadable or corrupt") from None
+    name = meta.get("command_name")
+    if name not in ("simulate", "sweep", "optimize", "reproduce"):
+        raise UsageError(f"rerun {folder}: meta.json names no rerunnable command ({name!r})")
+    out = args.out or f"{folder.as_posix().rstrip('/')}_rerun"
+    argv = [name, "--out", out, "--quiet"] + (["--force"] if args.force else [])
+    sub_args = build_parser().parse_args(argv)
+    sub_args.preset_settings = meta.get("settings", {})
+    return int(sub_args.handler(sub_args) or 0)
 
 
 def _cmd_config(args) -> int:
@@ -748,6 +778,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", default="out/paper", help="output folder (out/paper)")
     p.add_argument("--force", action="store_true", help="allow an existing non-empty --out")
     p.set_defaults(handler=_cmd_reproduce)
+
+    p = sub.add_parser("rerun", help="run again what made DIR (from its meta.json)")
+    p.add_argument("dir", metavar="DIR", help="an output folder of simulate/sweep/optimize/…")
+    p.add_argument("--out", metavar="NEW", help="where to write (default DIR_rerun)")
+    p.add_argument("--force", action="store_true", help="allow an existing non-empty NEW")
+    p.set_defaults(handler=_cmd_rerun)
 
     p = sub.add_parser("config", help="print the effective settings as TOML")
     _add_flags(p, _SCENARIO_FLAGS + _SINGLE_ROAD + _DESIGN + _OPTIMIZE)

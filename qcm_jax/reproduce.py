@@ -81,7 +81,9 @@ def reproduce(settings: dict, out: Path, *, progress=None, command=None) -> dict
         io.save_figure(fig, out / f"fig{no}_{metric}_vs_fn.png")
 
     # Fig. 8 and Table 5 (ours)
-    opt = study.optimize_study(settings, out, progress=progress, command=command)
+    o = settings["optimize"]
+    grid = (o["grid_fn"], o["grid_xi"]) if min(o["grid_fn"], o["grid_xi"]) >= 2 else None
+    opt = study.optimize_study(settings, out, progress=progress, command=command, grid=grid)
     # Table 5 (the paper's own designs)
     paper = selection.paper_table5()
     evals = selection.evaluate_conditions(base, paper["k_s"], paper["b_s"], seeds,

@@ -94,6 +94,10 @@ SCHEMA = {
         "constrained": Field("bool", False, "require acc < 0.315 m/s² and F_dyn < 625 N"),
         "polish": Field("bool", True, "gradient polish of the Pareto set (kept if it dominates)"),
         "checkpoint_every": Field("int", 10, "generations between checkpoints", minimum=1),
+        "grid_fn": Field("int", 300, "f_ns points of the reference grid sweep (0 = none)",
+                         minimum=0, maximum=100000),
+        "grid_xi": Field("int", 160, "ξ_s points of the reference grid sweep (0 = none)",
+                         minimum=0, maximum=100000),
     },
 }
 

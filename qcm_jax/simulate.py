@@ -64,6 +64,7 @@ METHODS = ("time", "spectral")
 # Simulations per device in one compiled call: small enough that the carry (≈ 9 arrays) stays
 # in a core's L2 cache, large enough to hide the per-step overhead (measured: ~2k–4k best).
 MAX_BATCH_PER_DEVICE = 4096
+LANES = 16  # AVX-512 holds 16 float32: chunks keep whole vectors of designs
 
 
 class Scenario(NamedTuple):
@@ -417,6 +418,10 @@ def _sharded_runner(scenario, n_settle, dtype, unroll, mesh):
     return jax.jit(mapped)
 
 
+def _next_pow2(n: int) -> int:
+    return 1 << max(0, int(n) - 1).bit_length()
+
+
 def _chunked(run, k_s, b_s, roads, max_batch: int, on_chunk=None, mesh=None) -> Metrics:
     """Apply ``run`` over (road, design) chunks of at most ``max_batch`` simulations.
 
@@ -424,14 +429,19 @@ def _chunked(run, k_s, b_s, roads, max_batch: int, on_chunk=None, mesh=None) -> 
     all of them; chunks are concatenated back in order.
     """
     n_roads, n_designs = roads.shape[0], k_s.shape[0]
-    # XLA compiles a length-1 axis differently (the broadcast is simplified away), and that
-    # changes the last bit of float32 results; padding both axes to ≥ 2 keeps every
-    # simulation's arithmetic the same whatever the batch.
-    road_chunk = max(2, min(n_roads, max_batch))
-    design_chunk = max(2, min(n_designs, max_batch // road_chunk))
-    if mesh is not None:  # every device gets the same number (≥ 2) of designs
-        per_device = 2 * mesh.size
-        design_chunk = -(-design_chunk // per_device) * per_device
+    # Determinism: XLA:CPU vectorizes the minor (design) axis and handles a remainder that is
+    # not a multiple of the vector width with scalar code, whose rounding can differ in the
+    # last bit (FMA contraction); a length-1 road axis is simplified away likewise. So every
+    # chunk holds ≥ 2 roads and a multiple of LANES designs per device: then each simulation
+    # takes the same instructions whatever the batch, chunking, order or device count.
+    # Chunks are also padded to powers of two so that batches of nearby sizes share one
+    # compilation (compiling costs more than a few padded designs).
+    per_device = LANES * (1 if mesh is None else mesh.size)
+    road_chunk = max(2, min(_next_pow2(n_roads), max_batch))
+    design_cap = max(per_device, max_batch // road_chunk)
+    design_chunk = min(max(per_device, _next_pow2(n_designs)), design_cap)
+    design_chunk = -(-design_chunk // per_device) * per_device
+    if mesh is not None:
         k_s, b_s, roads = np.asarray(k_s), np.asarray(b_s), np.asarray(roads)
     rows = []
     for r0 in range(0, n_roads, road_chunk):

@@ -249,7 +249,9 @@ def _pareto_figure(out, fronts, f, gf, recommended, settings, best):
     if "one_road" in fronts:
         o = fronts["one_road"]
         curves.append((f"one-road front (seed {int(o['seeds'][0])})", o["f"][:, 0], o["f"][:, 1]))
-    reference = None if gf is None else ("front of a dense grid sweep", gf[:, 0], gf[:, 1])
+    o = settings["optimize"]
+    reference = None if gf is None else (
+        f"front of a {o['grid_fn']} × {o['grid_xi']} grid sweep", gf[:, 0], gf[:, 1])
     highlight = (f"recommended: f_ns = {recommended['f_ns']:.2f} Hz, ξ_s = {recommended['xi']:.2f}",
                  f[best, 0], f[best, 1])
     fig = plots.plot_pareto(curves, reference=reference, highlight=highlight,

@@ -134,6 +134,18 @@ def test_chunking_and_order_do_not_change_results():
         np.testing.assert_array_equal(np.asarray(a)[::-1][:, perm], b)
 
 
+@pytest.mark.parametrize("n_designs, max_batch", [(1, None), (3, 7), (17, 33), (40, 100),
+                                                  (40, 2048)])
+def test_a_simulation_never_depends_on_its_batch(n_designs, max_batch):
+    fn = np.linspace(0.3, 9.0, 40)
+    k_s, b_s = stiffness_damping(250.0, fn, 0.35)
+    ref = simulate(PAPER, k_s, b_s, [4, 1, 9])
+    pick = np.random.default_rng(n_designs).choice(40, n_designs, replace=False)
+    got = simulate(PAPER, k_s[pick], b_s[pick], [9, 4], max_batch=max_batch)
+    for name in ("acc_rms", "fdyn_rms", "travel_rms", "fdyn_max"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(ref, name)[[2, 0]][:, pick])
+
+
 def test_second_call_does_not_recompile():
     k_s, b_s = DESIGNS
     simulate(PAPER, k_s, b_s, [0, 1])
