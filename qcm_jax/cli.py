@@ -246,6 +246,30 @@ def _setup_runtime(args) -> None:
         distributed.initialize(coordinator, n_proc, pid)
 
 
+def _compilation_cache() -> None:
+    """Persistent XLA compilation cache, so a second cold start skips compiling.
+
+    ``QCM_JAX_CACHE_DIR`` (default ``~/.cache/qcm_jax/xla``; ``off`` disables it); JAX's own
+    ``JAX_COMPILATION_CACHE_DIR`` wins when set.
+    """
+    import os
+
+    import jax
+
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return
+    where = os.environ.get("QCM_JAX_CACHE_DIR", str(Path.home() / ".cache" / "qcm_jax" / "xla"))
+    if where.lower() in ("", "off", "0", "none"):
+        return
+    try:
+        Path(where).mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return  # an unwritable home is no reason to fail; run without the cache
+    jax.config.update("jax_compilation_cache_dir", where)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
 def _writer() -> bool:
     from qcm_jax import distributed
 
@@ -800,6 +824,7 @@ def main(argv=None) -> int:
         args = build_parser().parse_args(argv)
         if args.command != "config":
             _setup_runtime(args)
+            _compilation_cache()
         return int(args.handler(args) or 0)
     except ValueError as exc:  # bad input of any kind: one line, exit 2
         message = " ".join(str(exc).split())

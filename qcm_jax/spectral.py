@@ -69,6 +69,7 @@ def spectral_metrics(scenario, k_s, b_s, seeds, *, dtype=jnp.float32, max_batch=
 
     The values repeat along the seed axis (the steady state does not depend on the phases);
     ``fdyn_max`` and ``liftoff_fraction`` are NaN: they need the phases and a time history.
+    Fields are numpy arrays, as from the time-domain method.
     """
     from qcm_jax.simulate import STATUS_NONFINITE, STATUS_OK, Metrics
 
@@ -87,10 +88,12 @@ def spectral_metrics(scenario, k_s, b_s, seeds, *, dtype=jnp.float32, max_batch=
     acc, fdyn, travel = (jnp.concatenate(p) for p in zip(*parts))
     n_seeds = len(np.atleast_1d(seeds))
 
-    def tile(x):
-        return jnp.broadcast_to(x[None, :], (n_seeds, x.shape[0]))
+    acc, fdyn, travel = (np.asarray(a) for a in (acc, fdyn, travel))
 
-    finite = jnp.isfinite(acc) & jnp.isfinite(fdyn) & jnp.isfinite(travel)
-    status = jnp.where(finite, STATUS_OK, STATUS_NONFINITE).astype(jnp.int32)
-    nan = jnp.full((n_seeds, acc.shape[0]), jnp.nan, dtype)
+    def tile(x):
+        return np.broadcast_to(x[None, :], (n_seeds, x.shape[0])).copy()
+
+    finite = np.isfinite(acc) & np.isfinite(fdyn) & np.isfinite(travel)
+    status = np.where(finite, STATUS_OK, STATUS_NONFINITE).astype(np.int32)
+    nan = np.full((n_seeds, acc.shape[0]), np.nan, np.dtype(dtype))
     return Metrics(tile(acc), tile(fdyn), tile(travel), nan, nan, tile(status))
