@@ -360,7 +360,7 @@ def _road_ks(settings) -> list[tuple[str, float, str | None]]:
 
 def _cmd_road(args) -> int:
     from qcm_jax import io, scenario as sc
-    from qcm_jax.road import psd_at_n0, road_grid, road_samples, validate_road
+    from qcm_jax.road import periodogram, psd_at_n0, road_grid, road_samples, validate_road
 
     road_flags = [f for f in _SCENARIO_FLAGS if f[1] in ("road", "simulation")]
     road_flags += [("--speed", "simulation", "speed", "scalar", "")]
@@ -383,10 +383,7 @@ def _cmd_road(args) -> int:
     validate_road(base.road, base.speed, base.dt)
     outputs = [p for p in (args.out, args.plot, args.psd) if p]
     for path in outputs:
-        p = Path(path)
-        if p.exists() and not args.force:
-            raise UsageError(f"{path}: file exists (use --force to overwrite)")
-        io.check_out_dir(p.parent if str(p.parent) else ".", force=True)
+        _check_out_file(path, args.force)
     n_samples, length = road_grid(base.road, base.speed, base.dt)
     t = np.arange(n_samples + 1) * base.dt
     x = t * base.speed
@@ -399,11 +396,8 @@ def _cmd_road(args) -> int:
             name = "h" if len(roads) == 1 and len(seeds) == 1 else f"h_k{k:g}_seed{seed}"
             columns[name] = h[j]
         profiles.append((label if len(seeds) == 1 else f"{label}, seed {seeds[0]}", x, h[0]))
-        spectrum = np.fft.rfft(h[:, :-1], axis=-1)
-        dx = length / n_samples
-        psd = (2 * np.abs(spectrum) ** 2 * dx / n_samples).mean(0)
-        n = np.fft.rfftfreq(n_samples, dx)
-        keep = (n > 0) & (n <= spec.n_max * 1.0000001)
+        n, psd = periodogram(h, length)
+        keep = n <= spec.n_max * (1 + 1e-9)
         psds.append((label, n[keep], psd[keep], float(psd_at_n0(k))))
     title = (f"eq. 15 roads, L = {length:.6g} m, n = 1/L … {base.road.n_max:g} cycles/m, "
              f"seed{'s' if len(seeds) > 1 else ''} {seeds[0]}"
@@ -423,6 +417,19 @@ def _cmd_road(args) -> int:
             print(f"{label}: G_d(n0) = {gd:.3g} m³, RMS height {np.sqrt(np.mean(h**2)) * 1e3:.3g}"
                   f" mm over {length:.6g} m")
     return 0
+
+
+def _check_out_file(path: str, force: bool) -> Path:
+    """An output file may be written: its folder is writable, and it is new or --force."""
+    from qcm_jax import io
+
+    p = Path(path)
+    if p.is_dir():
+        raise UsageError(f"{path}: is a folder; expected a file name")
+    if p.exists() and not force:
+        raise UsageError(f"{path}: file exists (use --force to overwrite)")
+    io.check_out_dir(p.parent if str(p.parent) else ".", force=True)
+    return p
 
 
 def _class_ks(args) -> list[float] | None:
@@ -537,10 +544,7 @@ def _cmd_wheel_load(args) -> int:
         raise UsageError(f"wheel-load: draws one design, got {len(k_s)} (give one --fn/--xi)")
     validate_design(k_s, b_s)
     validate_scenario(scenario, k_s)
-    p = Path(args.plot)
-    if p.exists() and not args.force:
-        raise UsageError(f"{args.plot}: file exists (use --force to overwrite)")
-    io.check_out_dir(p.parent if str(p.parent) else ".", force=True)
+    p = _check_out_file(args.plot, args.force)
     seed = int(sc.road_seeds(settings)[0])
     t, _h, y = trajectories(scenario, k_s, b_s, [seed], dtype=dtype)
     title = (f"f_ns = {fn[0]:.3g} Hz, ξ_s = {xi[0]:.3g} (k_s = {k_s[0]:.0f} N/m, "
@@ -559,10 +563,7 @@ def _cmd_response(args) -> int:
     scenario = sc.build_scenario(settings)
     fn, xi, k_s, b_s = _one_design(settings)
     validate_design(k_s, b_s)
-    p = Path(args.plot)
-    if p.exists() and not args.force:
-        raise UsageError(f"{args.plot}: file exists (use --force to overwrite)")
-    io.check_out_dir(p.parent if str(p.parent) else ".", force=True)
+    p = _check_out_file(args.plot, args.force)
     f = np.logspace(-1, 2, 1200)
     responses, modes = [], []
     weighted = settings["simulation"]["comfort"] == "weighted"

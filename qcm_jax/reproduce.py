@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from qcm_jax import criteria, io, plots, scenario as sc_lib, selection, study, tables
-from qcm_jax.road import psd_at_n0, road_grid, road_k, road_samples
+from qcm_jax.road import periodogram, psd_at_n0, road_grid, road_k, road_samples
 from qcm_jax.sweep import run_sweep, summarize, summary_columns, to_npz_arrays
 
 __all__ = ["reproduce"]
@@ -31,11 +31,8 @@ def _roads_figure(out: Path, settings, seed: int) -> None:
         spec = base.road._replace(k=float(k), iso_class=None)
         h = np.asarray(road_samples(spec, [seed], base.speed, base.dt))[0]
         profiles.append((f"K = {k}", x, h))
-        spec_h = np.fft.rfft(h[:-1])
-        dx = length / n_samples
-        n = np.fft.rfftfreq(n_samples, dx)
-        keep = (n > 0) & (n <= spec.n_max * (1 + 1e-9))
-        psd = 2 * np.abs(spec_h) ** 2 * dx / n_samples
+        n, psd = periodogram(h, length)
+        keep = n <= spec.n_max * (1 + 1e-9)
         psds.append((f"K = {k}", n[keep], psd[keep], float(psd_at_n0(k))))
     title = f"eq. 15 roads, L = {length:.6g} m, seed {seed}"
     io.save_figure(plots.plot_roads(profiles, title=title), out / "fig5_roads.png")
@@ -162,17 +159,17 @@ def _report(settings, base, seeds, sweep, stats, opt, cols, worst, summary) -> s
         "",
         "| the paper says | we find |",
         "|---|---|",
-        f"| Fig. 6: the lower f_ns, the lower the RMS acceleration | true: it grows "
-        f"monotonically with f_ns for ξ ≥ 0.3 (ξ = 0.1 dips slightly near 7.5–8 Hz, where the "
-        f"sprung mode meets wheel hop) |",
-        f"| Fig. 6: up to ~4 Hz a lower ξ gives a lower acceleration, above 4 Hz the opposite | "
-        f"the order does reverse, but not at one frequency: adjacent curves cross at "
+        "| Fig. 6: the lower f_ns, the lower the RMS acceleration | true: it grows "
+        "monotonically with f_ns for ξ ≥ 0.3 (ξ = 0.1 dips slightly near 7.5–8 Hz, where the "
+        "sprung mode meets wheel hop) |",
+        "| Fig. 6: up to ~4 Hz a lower ξ gives a lower acceleration, above 4 Hz the opposite | "
+        "the order does reverse, but not at one frequency: adjacent curves cross at "
         + ", ".join(f"{c:.2f} Hz (ξ {a} vs {b})" for c, a, b in
                     zip(cross, PAPER_XI[:-1], PAPER_XI[1:]))
         + " |",
         f"| Fig. 7: F_dyn very high below 1 Hz | true: at 0.5 Hz it is "
         f"{fdyn[i05, 1] / fdyn[i1, 1]:.2f}× its 1 Hz value (ξ = 0.3) |",
-        f"| Fig. 7: nearly flat from 1 to 3 Hz, rising after | true: max/min over 1–3 Hz is "
+        "| Fig. 7: nearly flat from 1 to 3 Hz, rising after | true: max/min over 1–3 Hz is "
         + ", ".join(f"{v:.2f}" for v in flat) + " for ξ = 0.1 … 0.9 |",
         f"| Fig. 7: ξ = 0.1 gives the highest F_dyn above 1 Hz | "
         f"{'true' if xi01_highest else 'not everywhere'} |",

@@ -46,6 +46,7 @@ __all__ = [
     "synthesize",
     "direct_sum",
     "road_samples",
+    "periodogram",
     "validate_road",
     "ROAD_STREAM",
 ]
@@ -202,6 +203,26 @@ def road_samples(
     phases = road_phases(key, seeds, amps.shape[0])
     h = synthesize(amps, phases, n_samples)
     return jnp.concatenate([h, h[..., :1]], axis=-1)
+
+
+def periodogram(h, road_length: float):
+    """One-sided displacement periodogram of road samples over one period.
+
+    Args:
+        h: ``(..., M + 1)`` samples from :func:`road_samples` (the last closes the period).
+        road_length: L' in m.
+
+    Returns:
+        ``(n, G)``: spatial frequencies n_i = i/L' (cycles/m, i ≥ 1) and G_d(n_i) in m³,
+        averaged over leading axes; on eq. 15's own grid G equals A_i²/(2Δn) exactly.
+    """
+    h = np.asarray(h, np.float64)[..., :-1]
+    n_samples = h.shape[-1]
+    dx = road_length / n_samples
+    psd = 2.0 * np.abs(np.fft.rfft(h, axis=-1)) ** 2 * dx / n_samples
+    psd = psd.reshape(-1, psd.shape[-1]).mean(0)
+    n = np.fft.rfftfreq(n_samples, dx)
+    return n[1:], psd[1:]
 
 
 def validate_road(spec: RoadSpec, speed: float, dt: float) -> None:
