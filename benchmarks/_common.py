@@ -358,3 +358,69 @@ def si(v: float) -> str:
         if abs(v) >= factor:
             return f"{v / factor:.3g}{suffix}"
     return f"{v:.3g}"
+
+
+# ---------------------------------------------------------------------------------------------
+# Environments of cold-start runs, load, ports
+# ---------------------------------------------------------------------------------------------
+
+CACHE_VARS = ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS",
+              "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES")
+
+
+def no_cache_env() -> dict:
+    """Env overrides (for ``time_command``/``run_probe``) that remove any compilation cache."""
+    return {v: None for v in CACHE_VARS}
+
+
+def persistent_cache_env(cache_dir: Path | str) -> dict:
+    """Env overrides that cache every compiled program in ``cache_dir`` (no size/time floor)."""
+    return {"JAX_COMPILATION_CACHE_DIR": str(cache_dir),
+            "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+            "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0"}
+
+
+def load_average() -> list | None:
+    """The 1-, 5- and 15-minute load averages (a busy machine explains noisy timings)."""
+    try:
+        return [round(v, 2) for v in os.getloadavg()]
+    except OSError:
+        return None
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago (bound to 0, then released)."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def spawn_probe(code: str, *, env: dict | None = None) -> subprocess.Popen:
+    """Start ``code`` in a fresh Python like :func:`run_probe`, without waiting (for probes
+    that must run at the same time, e.g. the processes of one ``jax.distributed`` job)."""
+    return subprocess.Popen([sys.executable, "-c", _PROBE_PRELUDE + code],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=_environment(env), cwd=str(REPO_DIR))
+
+
+def collect_probe(proc: subprocess.Popen, timeout: float) -> dict:
+    """Wait for a :func:`spawn_probe` child; its ``_report`` values as a dict.
+
+    Raises:
+        subprocess.TimeoutExpired: still running after ``timeout`` s (it is killed first).
+        RuntimeError: it failed or printed no result.
+    """
+    try:
+        stdout, stderr = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise
+    if proc.returncode != 0:
+        raise RuntimeError(f"probe failed (rc {proc.returncode}): {stderr[-2000:]}")
+    for line in reversed(stdout.splitlines()):
+        if line.startswith("PROBE-RESULT "):
+            return json.loads(line[len("PROBE-RESULT "):])
+    raise RuntimeError(f"probe printed no result: {stdout[-2000:]}")

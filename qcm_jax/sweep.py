@@ -155,15 +155,16 @@ def summarize(values: np.ndarray, axis: int = 2) -> dict:
     Returns ``{stat: array}`` for :data:`STATISTICS` (std with ddof = 0, percentiles by linear
     interpolation, as numpy's defaults); all-NaN points give NaN.
     """
+    values = np.asarray(values)
+    if not np.isnan(values).any():  # numpy's nan-aware percentile is ~100× slower
+        p05, p50, p95 = np.percentile(values, [5, 50, 95], axis=axis)
+        return {"mean": values.mean(axis=axis), "std": values.std(axis=axis),
+                "p05": p05, "p50": p50, "p95": p95}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN points: NaN is the answer
-        return {
-            "mean": np.nanmean(values, axis=axis),
-            "std": np.nanstd(values, axis=axis),
-            "p05": np.nanpercentile(values, 5, axis=axis),
-            "p50": np.nanpercentile(values, 50, axis=axis),
-            "p95": np.nanpercentile(values, 95, axis=axis),
-        }
+        p05, p50, p95 = np.nanpercentile(values, [5, 50, 95], axis=axis)
+        return {"mean": np.nanmean(values, axis=axis), "std": np.nanstd(values, axis=axis),
+                "p05": p05, "p50": p50, "p95": p95}
 
 
 def summary_columns(result: SweepResult) -> dict:

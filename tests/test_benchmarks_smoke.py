@@ -117,3 +117,15 @@ def test_bench_scaling_quick(tmp_path):
     assert (tmp_path / "scaling.png").stat().st_size > 0
     assert (tmp_path / "scaling_steps.png").stat().st_size > 0
     assert res["slopes"]["steps"] == data["slopes"]["steps"]
+
+
+@pytest.mark.slow
+def test_bench_distributed_quick(tmp_path):
+    result = _load("bench_distributed").main(["--quick", "--out", str(tmp_path / "d.json")])
+    assert result
+
+
+@pytest.mark.slow
+def test_bench_reproduce_quick(tmp_path):
+    result = _load("bench_reproduce").main(["--quick", "--no-stages", "--out", str(tmp_path / "r.json")])
+    assert result

@@ -33,7 +33,7 @@ __all__ = [
 ]
 
 MUTATIONS = ("polynomial", "gaussian_one_fifth", "gaussian_self_adaptive")
-# The better hypervolume on ZDT1-3 (benchmarks/NSGA2_RESULTS.md); pymoo's default is "polynomial".
+# The better hypervolume on ZDT1-3 (benchmarks/README.md); pymoo's default is "polynomial".
 DEFAULT_MUTATION = "gaussian_one_fifth"
 
 
