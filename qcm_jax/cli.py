@@ -152,8 +152,8 @@ def _convert(flag: str, text: str, field):
     return value
 
 
-def _settings(args, tables) -> dict:
-    """Settings from ``--config`` (or the paper's defaults) with the given flags on top."""
+def _settings(args, tables, base: dict | None = None) -> dict:
+    """Settings from ``--config`` (or ``base``, or the paper's defaults) with the flags on top."""
     from qcm_jax import config, scenario
 
     preset = getattr(args, "preset_settings", None)
@@ -161,6 +161,8 @@ def _settings(args, tables) -> dict:
         return scenario.check(preset)
     if getattr(args, "config", None):
         settings = config.load_scenario(args.config, scenario.SCHEMA)
+    elif base is not None:
+        settings = base
     else:
         settings = scenario.defaults()
     overrides: dict = {}
@@ -224,10 +226,8 @@ def _whole(flag: str, text, minimum: int) -> int | None:
     return int(value)
 
 
-def _setup_runtime(args) -> None:
-    """Devices and processes, before JAX computes anything (see :mod:`qcm_jax.distributed`)."""
-    from qcm_jax import distributed
-
+def _runtime_flags(args) -> tuple:
+    """(processes, process id, coordinator, devices) from the flags, checked; starts nothing."""
     n_proc = _whole("--num-processes", getattr(args, "num_processes", None), 1)
     pid = _whole("--process-id", getattr(args, "process_id", None), 0)
     coordinator = getattr(args, "coordinator", None)
@@ -235,14 +235,22 @@ def _setup_runtime(args) -> None:
         raise UsageError(f"--process-id = {pid}: must be in [0, {n_proc}) for {n_proc} processes")
     if (n_proc is not None or pid is not None) and coordinator is None:
         raise UsageError("--num-processes/--process-id: need --coordinator HOST:PORT too")
+    if coordinator is not None and (n_proc is None or pid is None):
+        raise UsageError("--coordinator: needs --num-processes and --process-id")
     devices = _whole("--devices", getattr(args, "devices", None), 1)
+    return n_proc, pid, coordinator, devices
+
+
+def _setup_runtime(args) -> None:
+    """Devices and processes, before JAX computes anything (see :mod:`qcm_jax.distributed`)."""
+    from qcm_jax import distributed
+
+    n_proc, pid, coordinator, devices = _runtime_flags(args)
     if devices is None:
         devices = distributed.devices_from_env()
     if devices is not None:
         distributed.use_cpu_devices(devices)
     if coordinator is not None:
-        if n_proc is None or pid is None:
-            raise UsageError("--coordinator: needs --num-processes and --process-id")
         distributed.initialize(coordinator, n_proc, pid)
 
 
@@ -428,7 +436,11 @@ def _check_out_file(path: str, force: bool) -> Path:
         raise UsageError(f"{path}: is a folder; expected a file name")
     if p.exists() and not force:
         raise UsageError(f"{path}: file exists (use --force to overwrite)")
-    io.check_out_dir(p.parent if str(p.parent) else ".", force=True)
+    try:
+        io.check_out_dir(p.parent if str(p.parent) else ".", force=True)
+    except io.OutputError:
+        raise UsageError(f"{path}: cannot write it, {p.parent} is not a writable folder"
+                         ) from None
     return p
 
 
@@ -591,7 +603,7 @@ def _settings_differences(a: dict, b: dict) -> list[str]:
     return diffs
 
 
-def _resume_settings(args, settings, given: bool) -> dict:
+def _resume_settings(args, given: bool) -> dict:
     """The settings a ``--resume DIR`` run continues with, or a one-line error."""
     from qcm_jax import io, scenario as sc
 
@@ -609,6 +621,14 @@ def _resume_settings(args, settings, given: bool) -> dict:
                          f"{version}; start a new run")
     saved_settings = sc.check(saved.get("settings", {}))
     if given:
+        # The given flags on top of the run's own settings (or of --config): only what the
+        # user asked for can differ, not every setting left at its default.
+        settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _OPTIMIZE],
+                             base=saved_settings)
+        if args.constrained:
+            settings["optimize"]["constrained"] = True
+        if args.no_polish:
+            settings["optimize"]["polish"] = False
         diffs = _settings_differences(saved_settings, settings)
         diffs = [d for d in diffs if not d.startswith("optimize.checkpoint_every")]
         if diffs:
@@ -636,7 +656,7 @@ def _cmd_optimize(args) -> int:
     if args.resume:
         if args.out and Path(args.out) != Path(args.resume):
             raise UsageError("--resume DIR writes into DIR; leave out --out (or give the same)")
-        settings = _resume_settings(args, settings, given)
+        settings = _resume_settings(args, given)
         out_dir = Path(args.resume)
     else:
         out_dir = Path(args.out) if args.out else None
@@ -823,7 +843,9 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         args = build_parser().parse_args(argv)
-        if args.command != "config":
+        if args.command == "config":
+            _runtime_flags(args)  # checked like every command's, but nothing is started
+        else:
             _setup_runtime(args)
             _compilation_cache()
         return int(args.handler(args) or 0)

@@ -96,4 +96,5 @@ def spectral_metrics(scenario, k_s, b_s, seeds, *, dtype=jnp.float32, max_batch=
     finite = np.isfinite(acc) & np.isfinite(fdyn) & np.isfinite(travel)
     status = np.where(finite, STATUS_OK, STATUS_NONFINITE).astype(np.int32)
     nan = np.full((n_seeds, acc.shape[0]), np.nan, np.dtype(dtype))
-    return Metrics(tile(acc), tile(fdyn), tile(travel), nan, nan, tile(status))
+    fields = (tile(acc), tile(fdyn), tile(travel), nan, nan, tile(status))
+    return Metrics(*(np.asarray(f) for f in fields))  # numpy, as the time-domain path

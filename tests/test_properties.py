@@ -40,10 +40,15 @@ damping_ratio = st.floats(0.05, 1.5, exclude_min=True, allow_nan=False)
 road_seed = st.integers(0, 2**31 - 1)
 
 
-def _designs(draw_fn, draw_xi):
-    k_s, b_s = stiffness_damping(SPRUNG_MASS, np.asarray(draw_fn, float),
-                                 np.asarray(draw_xi, float))
-    return k_s, b_s
+def _designs(fn_hz, damping):
+    return stiffness_damping(SPRUNG_MASS, np.asarray(fn_hz, float), np.asarray(damping, float))
+
+
+# Spectral shapes depend on the harmonic count floor(n_max·L) only: a few counts, any length.
+lengths = st.builds(lambda base, extra: base + extra, st.sampled_from([30.0, 45.0, 60.0]),
+                    st.floats(0.0, 0.24))
+VALID_K, VALID_B = stiffness_damping(SPRUNG_MASS, np.array([1.0, 2.0, 0.0]),
+                                     np.array([0.3, 0.5, 0.2]))
 
 
 designs = st.tuples(
@@ -55,12 +60,20 @@ seed_pairs = st.lists(road_seed, min_size=N_SEEDS, max_size=N_SEEDS, unique=True
 
 def _check_physical(m: Metrics, shape) -> None:
     for name in Metrics._fields:
-        assert isinstance(getattr(m, name), np.ndarray), f"{name} is not a numpy array"
-        assert getattr(m, name).shape == shape, name
-    assert (m.status == STATUS_OK).all()
+        assert np.shape(getattr(m, name)) == shape, name
+    assert (np.asarray(m.status) == STATUS_OK).all()
     for name in RMS_FIELDS:
-        v = getattr(m, name)
+        v = np.asarray(getattr(m, name))
         assert np.isfinite(v).all() and (v >= 0).all(), name
+
+
+@pytest.mark.parametrize("method", ["time", "spectral"])
+def test_metrics_fields_are_numpy_arrays(method):
+    """``simulate`` documents "Metrics of numpy arrays" for both methods."""
+    m = simulate(BASE, VALID_K, VALID_B, [0, 1], method=method)
+    for name in Metrics._fields:
+        field = getattr(m, name)
+        assert isinstance(field, np.ndarray), f"{method}: {name} is a {type(field).__name__}"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -81,7 +94,7 @@ def test_time_domain_valid_inputs_give_finite_non_negative_rms(design, seeds, va
 
 @settings(max_examples=25, deadline=None)
 @given(design=designs, seeds=seed_pairs,
-       speed=st.floats(20.0, 40.0), length=st.floats(30.0, 60.0), road_k=st.floats(-2.0, 6.0))
+       speed=st.floats(20.0, 40.0), length=lengths, road_k=st.floats(-2.0, 6.0))
 def test_spectral_valid_inputs_give_finite_non_negative_rms(design, seeds, speed, length,
                                                             road_k):
     fn, _ = design
@@ -113,7 +126,7 @@ def test_time_domain_rms_scales_with_road_amplitude(design, seeds, delta_k):
 
 
 @settings(max_examples=20, deadline=None)
-@given(design=designs, speed=st.floats(20.0, 40.0), length=st.floats(30.0, 60.0),
+@given(design=designs, speed=st.floats(20.0, 40.0), length=lengths,
        road_k=st.floats(-2.0, 5.0), delta_k=st.floats(-2.0, 2.0))
 def test_spectral_rms_scales_with_road_amplitude(design, speed, length, road_k, delta_k):
     assume(min(design[0]) > 0)
@@ -123,8 +136,9 @@ def test_spectral_rms_scales_with_road_amplitude(design, speed, length, road_k, 
     m1 = simulate(scenario, k_s, b_s, [0, 1], method="spectral", dtype=np.float64)
     m2 = simulate(rougher, k_s, b_s, [0, 1], method="spectral", dtype=np.float64)
     for name in RMS_FIELDS:
+        # atol: a design as soft as f_ns = 1e-150 Hz has RMS ~1e-150, computed in subnormals
         np.testing.assert_allclose(getattr(m2, name), 2.0**delta_k * getattr(m1, name),
-                                   rtol=1e-12, err_msg=name)
+                                   rtol=1e-12, atol=1e-100, err_msg=name)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -158,12 +172,12 @@ def test_permuting_seeds_permutes_results_bit_identically(design, seeds):
     mr = simulate(BASE, k_s, b_s, seeds[::-1])
     _assert_identical(mr, Metrics(*(f[::-1] for f in m)))
     # Each row is the seed's own road: the distinct seeds give distinct roads (and results).
-    assert not np.array_equal(m.acc_rms[0], m.acc_rms[1])
+    assert not np.array_equal(m.fdyn_rms[0], m.fdyn_rms[1])
 
 
 @settings(max_examples=20, deadline=None)
 @given(design=designs, seeds_a=seed_pairs, seeds_b=seed_pairs,
-       speed=st.floats(20.0, 40.0), length=st.floats(30.0, 60.0))
+       speed=st.floats(20.0, 40.0), length=lengths)
 def test_spectral_values_do_not_depend_on_the_seed(design, seeds_a, seeds_b, speed, length):
     assume(min(design[0]) > 0)
     k_s, b_s = _designs(*design)
@@ -184,7 +198,6 @@ not_positive = st.one_of(
     st.floats(max_value=0.0, allow_nan=False),  # negative, -0.0, 0.0, -inf
     st.sampled_from([math.nan, math.inf, -math.inf, 0.0]),
 )
-VALID_K, VALID_B = stiffness_damping(SPRUNG_MASS, np.array([1.0, 2.0]), np.array([0.3, 0.5]))
 
 
 def _raises_value_error(scenario=BASE, k_s=VALID_K, b_s=VALID_B, seeds=(0, 1), **kw):
@@ -229,6 +242,7 @@ def test_negative_stiffness_raises_value_error(k_s, method):
 
 bad_seeds = st.one_of(
     st.integers(max_value=-1),
+    st.integers(min_value=2**32),
     st.floats(allow_nan=True, allow_infinity=True).filter(lambda x: not float(x).is_integer()),
     st.floats(0, 2**31).map(lambda x: float(math.floor(x))),  # integral but a float: ambiguous
 )
@@ -239,4 +253,4 @@ bad_seeds = st.one_of(
 def test_bad_seeds_raise_value_error(bad, position, method):
     seeds = [3, 4]
     seeds[position] = bad
-    _raises_value_error(seeds=np.array(seeds, dtype=type(bad)), method=method)
+    _raises_value_error(seeds=seeds, method=method)

@@ -178,7 +178,9 @@ def gaussian_from_bits(key_normal, bits, x, sigma, lower, upper, *, prob_var):
     prob_var = _default_prob_var(x.shape[1], prob_var)
     mutate = uniform_from_bits(bits, x.dtype) < prob_var
     std = jnp.where(mutate, sigma[:, None] * (upper - lower), 0.0)
-    # evosax draws its normal in jax's default float; keep the population's dtype.
+    # evosax draws its normal in jax's *default* float, so the algorithm's random stream (not
+    # any simulation) changes with the global jax_enable_x64 flag; for a given flag it is
+    # bit-reproducible. The result is kept in the population's dtype.
     mutated = evosax_gaussian_mutation(key_normal, x, std).astype(x.dtype)
     return jnp.clip(mutated, lower, upper)
 
