@@ -59,7 +59,7 @@ class _Invalid(Exception):
 
 
 def _num(x: float) -> str:
-    return f"{x:g}"
+    return f"{x:.12g}"
 
 
 @dataclasses.dataclass(frozen=True)
