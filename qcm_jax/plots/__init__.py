@@ -1,0 +1,37 @@
+"""Figures: road profiles, spectra, wheel load, frequency responses, sweeps, maps, Pareto fronts.
+
+Every function takes plain NumPy arrays (results are computed elsewhere and passed in; this module
+never runs a simulation) and returns a :class:`matplotlib.figure.Figure` built with the
+object-oriented API, so it works headless and in threads (no pyplot state). Save it with
+``qcm_jax.io.save_figure(fig, path, dpi=150)``.
+
+Conventions shared by all figures:
+
+- ``title`` is the scenario line (for example ``"K = 2, v = 30 m/s, L = 250 m, 32 road seeds"``);
+  it is printed under the figure's own heading, which names the quantity and the paper figure.
+- The paper's thresholds are drawn and labelled: 0.315 m/s² ("comfortable", ISO 2631 / Table 1)
+  and 625 N (F_dyn ≤ 25 % of F_stat, i.e. safety margin R ≥ 0.75, eqs. 3 and 19).
+- Categorical colours are the Okabe–Ito colour-blind-safe palette; ordered families (damping
+  ratios) use viridis.
+- Shape errors raise ``ValueError`` naming the argument before anything is drawn.
+"""
+
+from qcm_jax.plots._base import FDYN_LIMIT
+from qcm_jax.plots.roads import plot_roads, plot_road_psd
+from qcm_jax.plots.responses import plot_wheel_load, plot_frequency_response
+from qcm_jax.plots.sweeps import plot_metric_vs_fn, plot_design_map, plot_design_maps
+from qcm_jax.plots.fronts import plot_pareto, plot_history, plot_scaling
+
+__all__ = [
+    "FDYN_LIMIT",
+    "plot_roads",
+    "plot_road_psd",
+    "plot_wheel_load",
+    "plot_frequency_response",
+    "plot_metric_vs_fn",
+    "plot_design_map",
+    "plot_design_maps",
+    "plot_pareto",
+    "plot_history",
+    "plot_scaling",
+]
