@@ -1,0 +1,149 @@
+"""The ``qcm-jax`` command line: parse, validate, delegate, write.
+
+Every command follows the same path: flags (and an optional ``--config`` TOML file) become one
+settings dict (:mod:`qcm_jax.scenario`), everything is validated before any computation or
+file, the work is delegated to the library, and outputs are written atomically. A mistake gives
+one line on stderr and exit status 2; nothing is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+from qcm_jax.cli._args import (
+    PROG,
+    _Parser,
+    _SCENARIO_FLAGS,
+    _SINGLE_ROAD,
+    _DESIGN,
+    _SWEEP_AXES,
+    _OPTIMIZE,
+    _add_flags,
+    _common,
+    _runtime_flags,
+    _setup_runtime,
+    _compilation_cache,
+)
+from qcm_jax.cli._commands import (
+    _cmd_simulate,
+    _cmd_road,
+    _cmd_sweep,
+    _cmd_wheel_load,
+    _cmd_response,
+    _cmd_optimize,
+    _cmd_reproduce,
+    _cmd_rerun,
+    _cmd_config,
+)
+
+__all__ = ["main", "build_parser"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Parser and entry point
+# ---------------------------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog=PROG, description="Quarter-car suspension simulation and "
+                     "optimization in JAX (reproduces and extends the paper's study).")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    p = sub.add_parser("simulate", help="RMS comfort and safety of designs on random roads")
+    _add_flags(p, _SCENARIO_FLAGS + _SINGLE_ROAD + _DESIGN)
+    _common(p)
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.set_defaults(handler=_cmd_simulate)
+
+    p = sub.add_parser("road", help="write or plot eq. 15 road profiles")
+    _add_flags(p, [f for f in _SCENARIO_FLAGS if f[1] in ("road", "simulation")])
+    p.add_argument("--speed", dest="opt_speed", metavar="V", help="speed, m/s (30)")
+    p.add_argument("--road-k", dest="opt_road_k", nargs="+", metavar="K",
+                   help="one or more K values (2)")
+    p.add_argument("--iso-class", dest="opt_iso_class", nargs="+", metavar="C",
+                   help="ISO 8608 classes A–H instead of K")
+    _common(p, out="FILE.csv")
+    p.add_argument("--plot", metavar="FILE.png", help="draw the profiles (paper Fig. 5)")
+    p.add_argument("--psd", metavar="FILE.png", help="draw periodograms vs ISO 8608 lines")
+    p.set_defaults(handler=_cmd_road)
+
+    p = sub.add_parser("sweep", help="grids of designs × speeds × roads over many road seeds")
+    _add_flags(p, _SCENARIO_FLAGS + _SWEEP_AXES)
+    p.add_argument("--iso-class", dest="opt_iso_class", nargs="+", metavar="C",
+                   help="ISO 8608 classes instead of --road-k")
+    _common(p)
+    p.add_argument("--no-figures", action="store_true", help="skip all figures")
+    p.set_defaults(handler=_cmd_sweep)
+
+    for name, handler, help_ in (
+        ("wheel-load", _cmd_wheel_load, "draw F_wheel(t) of one design (paper Fig. 1)"),
+        ("response", _cmd_response, "draw |H| of acceleration and tyre force vs frequency"),
+    ):
+        p = sub.add_parser(name, help=help_)
+        _add_flags(p, _SCENARIO_FLAGS + _SINGLE_ROAD + _DESIGN)
+        _common(p, out=None)
+        p.add_argument("--plot", metavar="FILE.png", required=True, help="the figure to write")
+        p.add_argument("--force", action="store_true", help="overwrite an existing figure")
+        p.set_defaults(handler=handler)
+
+    p = sub.add_parser("optimize", help="NSGA-II over (f_ns, ξ_s): Pareto front, Table 5")
+    _add_flags(p, _SCENARIO_FLAGS + _SINGLE_ROAD + _OPTIMIZE)
+    _common(p)
+    p.add_argument("--resume", metavar="DIR", help="continue an interrupted run in DIR")
+    p.add_argument("--constrained", action="store_true",
+                   help="require acc < 0.315 m/s² and F_dyn < 625 N")
+    p.add_argument("--no-polish", action="store_true", help="skip the gradient polish")
+    p.add_argument("--no-grid", action="store_true", help="skip the reference grid sweep")
+    p.add_argument("--no-figures", action="store_true", help="skip all figures")
+    p.set_defaults(handler=_cmd_optimize)
+
+    p = sub.add_parser("reproduce", help="the paper end to end: Figs. 5-8, Table 5, report.md")
+    _add_flags(p, _SCENARIO_FLAGS + _SINGLE_ROAD + _OPTIMIZE)
+    _common(p, out=None)
+    p.add_argument("--out", metavar="DIR", default="out/paper", help="output folder (out/paper)")
+    p.add_argument("--force", action="store_true", help="allow an existing non-empty --out")
+    p.set_defaults(handler=_cmd_reproduce)
+
+    p = sub.add_parser("rerun", help="run again what made DIR (from its meta.json)")
+    p.add_argument("dir", metavar="DIR", help="an output folder of simulate/sweep/optimize/…")
+    p.add_argument("--out", metavar="NEW", help="where to write (default DIR_rerun)")
+    p.add_argument("--force", action="store_true", help="allow an existing non-empty NEW")
+    p.set_defaults(handler=_cmd_rerun)
+
+    p = sub.add_parser("config", help="print the effective settings as TOML")
+    _add_flags(p, _SCENARIO_FLAGS + _SINGLE_ROAD + _DESIGN + _OPTIMIZE)
+    _common(p, out=None)
+    p.add_argument("--show", action="store_true", help="print the settings (the default)")
+    p.set_defaults(handler=_cmd_config)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Entry point of ``qcm-jax``; returns the exit status."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        args = build_parser().parse_args(argv)
+        if args.command == "config":
+            _runtime_flags(args)  # checked like every command's, but nothing is started
+        else:
+            _setup_runtime(args)
+            _compilation_cache()
+        return int(args.handler(args) or 0)
+    except ValueError as exc:  # bad input of any kind: one line, exit 2
+        message = " ".join(str(exc).split())
+        print(f"{PROG}: error: {message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+    except OSError as exc:  # disk full, permissions at write time
+        print(f"{PROG}: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
+              file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

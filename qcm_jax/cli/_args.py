@@ -1,0 +1,332 @@
+"""Flags, values and settings: how a command line becomes one validated settings dict."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import numpy as np
+
+PROG = "qcm-jax"
+
+
+class UsageError(ValueError):
+    """A malformed command line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, no usage block
+        words = self.prog.split()
+        raise UsageError(f"{words[-1]}: {message}" if len(words) > 1 else message)
+
+
+# ---------------------------------------------------------------------------------------------
+# Flags: each scenario flag names its (section, key) in the settings.
+# ---------------------------------------------------------------------------------------------
+
+# flag, section, key, kind ("scalar" or "list"), help
+_SCENARIO_FLAGS = [
+    ("--sprung-mass", "vehicle", "sprung_mass", "scalar", "m_s, kg (250)"),
+    ("--unsprung-mass", "vehicle", "unsprung_mass", "scalar", "m_p, kg (40)"),
+    ("--tyre-stiffness", "vehicle", "tyre_stiffness", "scalar", "k_p, N/m (200000)"),
+    ("--g", "vehicle", "g", "scalar", "gravity for the static load, m/s² (10)"),
+    ("--static-force", "vehicle", "static_force", "scalar", "F_stat, N (0 = m_s·g)"),
+    ("--length", "road", "length", "scalar", "road length L, m (250)"),
+    ("--n-max", "road", "n_max", "scalar", "highest spatial frequency, cycles/m (4)"),
+    ("--n0", "road", "n0", "scalar", "reference spatial frequency, cycles/m (0.1)"),
+    ("--dt", "simulation", "dt", "scalar", "time step, s (0.001)"),
+    ("--method", "simulation", "method", "scalar", "time | spectral"),
+    ("--hold", "simulation", "hold", "scalar", "foh (as lsim) | zoh"),
+    ("--transient", "simulation", "transient", "scalar", "include | discard"),
+    ("--settle-time", "simulation", "settle_time", "scalar", "lead-in discarded, s (2)"),
+    ("--seed", "simulation", "seed", "scalar", "first road seed S (0)"),
+    ("--seeds", "simulation", "seeds", "scalar", "number of roads N: seeds S … S+N−1 (1)"),
+    ("--comfort", "simulation", "comfort", "scalar", "unweighted (paper) | weighted (ISO 2631)"),
+]
+_SINGLE_ROAD = [
+    ("--road-k", "road", "k", "scalar", "eq. 15 class constant K (2)"),
+    ("--iso-class", "road", "iso_class", "scalar", "ISO 8608 class A–H instead of K"),
+    ("--speed", "simulation", "speed", "scalar", "speed, m/s (30)"),
+]
+_DESIGN = [
+    ("--fn", "design", "fn", "list", "natural frequencies f_ns, Hz: 1 1.5 | 1,1.5 | 1:4:7"),
+    ("--xi", "design", "xi", "list", "damping ratios ξ_s (a grid with --fn)"),
+    ("--ks", "design", "ks", "list", "stiffness k_s, N/m (with --bs, replaces --fn/--xi)"),
+    ("--bs", "design", "bs", "list", "damping b_s, N·s/m"),
+]
+_SWEEP_AXES = [
+    ("--fn", "sweep", "fn", "list", "f_ns grid, Hz (0:10:201)"),
+    ("--xi", "sweep", "xi", "list", "ξ_s grid (0.1,0.3,0.5,0.7,0.9)"),
+    ("--speed", "sweep", "speed", "list", "speeds, m/s (30)"),
+    ("--road-k", "sweep", "road_k", "list", "road K values (2)"),
+]
+_OPTIMIZE = [
+    ("--pop", "optimize", "pop", "scalar", "population size (100)"),
+    ("--generations", "optimize", "generations", "scalar", "generations (100)"),
+    ("--ga-seed", "optimize", "ga_seed", "scalar", "seed of the algorithm (0)"),
+    ("--fn-min", "optimize", "fn_min", "scalar", "lower f_ns bound, Hz (1)"),
+    ("--fn-max", "optimize", "fn_max", "scalar", "upper f_ns bound, Hz (4)"),
+    ("--xi-min", "optimize", "xi_min", "scalar", "lower ξ_s bound (0.1)"),
+    ("--xi-max", "optimize", "xi_max", "scalar", "upper ξ_s bound (0.9)"),
+    ("--statistic", "optimize", "statistic", "scalar", "mean | quantile over the road seeds"),
+    ("--quantile", "optimize", "quantile", "scalar", "quantile for --statistic quantile (0.9)"),
+    ("--checkpoint-every", "optimize", "checkpoint_every", "scalar", "generations (10)"),
+    ("--grid-fn", "optimize", "grid_fn", "scalar", "reference grid: f_ns points (300; 0 = none)"),
+    ("--grid-xi", "optimize", "grid_xi", "scalar", "reference grid: ξ_s points (160)"),
+]
+
+
+def _dest(flag: str) -> str:
+    return "opt_" + flag.lstrip("-").replace("-", "_")
+
+
+def _add_flags(parser, table) -> None:
+    for flag, _section, _key, kind, help_ in table:
+        if kind == "list":
+            parser.add_argument(flag, dest=_dest(flag), nargs="+", metavar="V", help=help_)
+        else:
+            parser.add_argument(flag, dest=_dest(flag), metavar="V", help=help_)
+
+
+def _parse_number(flag: str, text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise UsageError(f"{flag} = {text!r}: expected a number") from None
+    if not math.isfinite(value):
+        raise UsageError(f"{flag} = {text!r}: expected a finite number")
+    return value
+
+
+def parse_values(flag: str, tokens) -> list[float]:
+    """``["1", "2,3", "0:10:5"]`` → floats. ``a:b:n`` is n points from a to b inclusive."""
+    out: list[float] = []
+    for token in tokens:
+        for part in str(token).split(","):
+            part = part.strip()
+            if not part:
+                raise UsageError(f"{flag} = {token!r}: empty value in list")
+            if ":" in part:
+                pieces = part.split(":")
+                if len(pieces) != 3:
+                    raise UsageError(f"{flag} = {part!r}: a range is start:stop:count")
+                start, stop = (_parse_number(flag, p) for p in pieces[:2])
+                count_f = _parse_number(flag, pieces[2])
+                if count_f != int(count_f) or count_f < 1:
+                    raise UsageError(f"{flag} = {part!r}: the count must be an integer ≥ 1")
+                count = int(count_f)
+                if count > 1 and not stop > start:
+                    raise UsageError(
+                        f"{flag} = {part!r}: empty or reversed range (need start < stop)"
+                    )
+                if count > 10_000_000:
+                    raise UsageError(f"{flag} = {part!r}: at most 10,000,000 points")
+                out.extend(np.linspace(start, stop, count).round(12).tolist())
+            else:
+                out.append(_parse_number(flag, part))
+    return out
+
+
+def _convert(flag: str, text: str, field):
+    if field.kind == "bool":
+        return bool(text)
+    if field.kind == "str":
+        return str(text).upper() if field.choices and all(
+            len(c) <= 1 for c in field.choices) else str(text)
+    value = _parse_number(flag, text)
+    if field.kind == "int":
+        if value != int(value):
+            raise UsageError(f"{flag} = {text!r}: expected an integer")
+        return int(value)
+    return value
+
+
+def _settings(args, tables, base: dict | None = None) -> dict:
+    """Settings from ``--config`` (or ``base``, or the paper's defaults) with the flags on top."""
+    from qcm_jax import config, scenario
+
+    preset = getattr(args, "preset_settings", None)
+    if preset is not None:  # qcm-jax rerun: the settings recorded in meta.json, as they were
+        return scenario.check(preset)
+    if getattr(args, "config", None):
+        settings = config.load_scenario(args.config, scenario.SCHEMA)
+    elif base is not None:
+        settings = base
+    else:
+        settings = scenario.defaults()
+    overrides: dict = {}
+    for table in tables:
+        for flag, section, key, kind, _ in table:
+            raw = getattr(args, _dest(flag), None)
+            if raw is None:
+                continue
+            field = scenario.SCHEMA[section][key]
+            if kind == "list":
+                value = parse_values(flag, raw)
+                if not value:
+                    raise UsageError(f"{flag}: no values given")
+            else:
+                value = _convert(flag, raw, field)
+            overrides.setdefault(section, {})[key] = config.check_value(field, value, flag)
+    if getattr(args, "x64", False):
+        overrides.setdefault("simulation", {})["x64"] = True
+    settings = config.merge(settings, overrides, schema=scenario.SCHEMA)
+    # One road description at a time: --road-k given on the command line beats a file's class.
+    if "k" in overrides.get("road", {}) and "iso_class" not in overrides.get("road", {}):
+        settings["road"]["iso_class"] = ""
+    return settings
+
+
+def _enable_x64(settings) -> np.dtype:
+    import jax
+
+    if settings["simulation"]["x64"]:
+        jax.config.update("jax_enable_x64", True)
+        return np.dtype(np.float64)
+    return np.dtype(np.float32)
+
+
+def _common(parser, *, out: str | None = "DIR") -> None:
+    parser.add_argument("--config", metavar="FILE.toml", help="scenario file; flags override it")
+    parser.add_argument("--x64", action="store_true", help="compute in float64")
+    if out:
+        parser.add_argument("--out", metavar=out, help="write the outputs here")
+        parser.add_argument("--force", action="store_true",
+                            help="allow writing into an existing non-empty --out")
+    group = parser.add_argument_group("devices and processes (JAX's distributed runtime)")
+    group.add_argument("--devices", metavar="N",
+                       help="split the CPU into N XLA devices (default 1; env QCM_JAX_DEVICES);"
+                            " results do not depend on it. See README: on CPU prefer processes")
+    group.add_argument("--coordinator", metavar="HOST:PORT",
+                       help="start jax.distributed with this coordinator (process 0's address)")
+    group.add_argument("--num-processes", metavar="P", help="number of processes")
+    group.add_argument("--process-id", metavar="I", help="this process's id in [0, P)")
+    parser.add_argument("--progress", action="store_true", default=None,
+                        help="always show the progress bar (default: on a terminal)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar, no table")
+
+
+def _whole(flag: str, text, minimum: int) -> int | None:
+    if text is None:
+        return None
+    value = _parse_number(flag, text)
+    if value != int(value) or value < minimum:
+        raise UsageError(f"{flag} = {text!r}: expected a whole number ≥ {minimum}")
+    return int(value)
+
+
+def _runtime_flags(args) -> tuple:
+    """(processes, process id, coordinator, devices) from the flags, checked; starts nothing."""
+    n_proc = _whole("--num-processes", getattr(args, "num_processes", None), 1)
+    pid = _whole("--process-id", getattr(args, "process_id", None), 0)
+    coordinator = getattr(args, "coordinator", None)
+    if n_proc is not None and pid is not None and pid >= n_proc:
+        raise UsageError(f"--process-id = {pid}: must be in [0, {n_proc}) for {n_proc} processes")
+    if (n_proc is not None or pid is not None) and coordinator is None:
+        raise UsageError("--num-processes/--process-id: need --coordinator HOST:PORT too")
+    if coordinator is not None and (n_proc is None or pid is None):
+        raise UsageError("--coordinator: needs --num-processes and --process-id")
+    devices = _whole("--devices", getattr(args, "devices", None), 1)
+    return n_proc, pid, coordinator, devices
+
+
+def _setup_runtime(args) -> None:
+    """Devices and processes, before JAX computes anything (see :mod:`qcm_jax.distributed`)."""
+    from qcm_jax import distributed
+
+    n_proc, pid, coordinator, devices = _runtime_flags(args)
+    if devices is None:
+        devices = distributed.devices_from_env()
+    if devices is not None:
+        distributed.use_cpu_devices(devices)
+    if coordinator is not None:
+        distributed.initialize(coordinator, n_proc, pid)
+
+
+def _compilation_cache() -> None:
+    """Persistent XLA compilation cache, so a second cold start skips compiling.
+
+    ``QCM_JAX_CACHE_DIR`` (default ``~/.cache/qcm_jax/xla``; ``off`` disables it); JAX's own
+    ``JAX_COMPILATION_CACHE_DIR`` wins when set.
+    """
+    import os
+
+    import jax
+
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return
+    where = os.environ.get("QCM_JAX_CACHE_DIR", str(Path.home() / ".cache" / "qcm_jax" / "xla"))
+    if where.lower() in ("", "off", "0", "none"):
+        return
+    try:
+        Path(where).mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return  # an unwritable home is no reason to fail; run without the cache
+    jax.config.update("jax_compilation_cache_dir", where)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+def _writer() -> bool:
+    from qcm_jax import distributed
+
+    return distributed.is_writer()
+
+
+def _progress_enabled(args):
+    if getattr(args, "quiet", False):
+        return False
+    return True if getattr(args, "progress", None) else None
+
+
+def _scenario_text(settings, scenario) -> str:
+    from qcm_jax.road import road_k
+
+    r = settings["road"]
+    road = f"ISO class {r['iso_class']}" if r["iso_class"] else f"K = {road_k(scenario.road):g}"
+    return (f"{road}, v = {scenario.speed:g} m/s, L = {r['length']:g} m, dt = {scenario.dt:g} s"
+            f", {settings['simulation']['seeds']} road seed(s)")
+
+
+
+def _check_out_file(path: str, force: bool) -> Path:
+    """An output file may be written: its folder is writable, and it is new or --force."""
+    from qcm_jax import io
+
+    p = Path(path)
+    if p.is_dir():
+        raise UsageError(f"{path}: is a folder; expected a file name")
+    if p.exists() and not force:
+        raise UsageError(f"{path}: file exists (use --force to overwrite)")
+    try:
+        io.check_out_dir(p.parent if str(p.parent) else ".", force=True)
+    except io.OutputError:
+        raise UsageError(f"{path}: cannot write it, {p.parent} is not a writable folder"
+                         ) from None
+    return p
+
+
+def _class_ks(args) -> list[float] | None:
+    """``--iso-class`` letters (a list) as K values (the classes' geometric means)."""
+    from qcm_jax.road import iso_class_psd, k_from_psd
+
+    if not getattr(args, "opt_iso_class", None):
+        return None
+    letters = [c.strip().upper() for t in args.opt_iso_class for c in t.split(",")]
+    bad = [c for c in letters if len(c) != 1 or c not in "ABCDEFGH"]
+    if bad:
+        raise UsageError(f"--iso-class = {bad[0]!r}: expected letters of A–H")
+    args.opt_iso_class = None
+    return [float(k_from_psd(iso_class_psd(c)[1])) for c in letters]
+
+
+
+def _settings_differences(a: dict, b: dict) -> list[str]:
+    diffs = []
+    for section in sorted(set(a) | set(b)):
+        for key in sorted(set(a.get(section, {})) | set(b.get(section, {}))):
+            va, vb = a.get(section, {}).get(key), b.get(section, {}).get(key)
+            if va != vb:
+                diffs.append(f"{section}.{key} = {vb!r} (the run has {va!r})")
+    return diffs

@@ -1,0 +1,448 @@
+"""The commands: each parses its settings, validates, delegates to the library, writes."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from qcm_jax.cli._args import (
+    PROG,
+    UsageError,
+    _SCENARIO_FLAGS,
+    _SINGLE_ROAD,
+    _DESIGN,
+    _SWEEP_AXES,
+    _OPTIMIZE,
+    _dest,
+    _settings,
+    _enable_x64,
+    _writer,
+    _progress_enabled,
+    _scenario_text,
+    _check_out_file,
+    _class_ks,
+    _settings_differences,
+)
+
+
+# ---------------------------------------------------------------------------------------------
+# Commands
+# ---------------------------------------------------------------------------------------------
+
+
+def _cmd_simulate(args) -> int:
+    from qcm_jax import io, scenario as sc, tables
+    from qcm_jax.progress import Progress
+    from qcm_jax.road import road_k
+    from qcm_jax.simulate import simulate, validate_scenario
+    from qcm_jax.vehicle import validate_design
+
+    settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN])
+    dtype = _enable_x64(settings)
+    scenario = sc.build_scenario(settings)
+    fn, xi, k_s, b_s = sc.design_grid(settings)
+    seeds = sc.road_seeds(settings)
+    validate_design(k_s, b_s)
+    validate_scenario(scenario, k_s)
+    if args.out and _writer():
+        io.check_out_dir(args.out, force=args.force)
+    method = settings["simulation"]["method"]
+    total = len(k_s) * len(seeds)
+    with Progress(total, "simulate", enabled=_progress_enabled(args)) as bar:
+        metrics = simulate(scenario, k_s, b_s, seeds, method=method, dtype=dtype,
+                           on_chunk=bar.update)
+    columns = tables.simulation_columns(
+        metrics, fn, xi, k_s, b_s, seeds, speed=scenario.speed, road_k=road_k(scenario.road),
+        static_force=scenario.vehicle.static_load,
+    )
+    meta = io.run_meta(settings, seeds=seeds.tolist(), command=[PROG, *sys.argv[1:]])
+    meta["command_name"] = "simulate"
+    if args.out and _writer():
+        out = io.prepare_out_dir(args.out, force=args.force)
+        io.write_csv(out / "results.csv", columns)
+        io.write_json(out / "results.json", {"results": tables.rows(columns), "meta": meta})
+        io.write_json(out / "meta.json", meta)
+    if not _writer():
+        return 0
+    if args.json:
+        print(json.dumps({"results": tables.rows(columns), "meta": io.to_jsonable(meta)},
+                         allow_nan=False))
+    elif not args.quiet:
+        print(f"# {_scenario_text(settings, scenario)}, method = {method}")
+        print(tables.format_table(columns, ["f_ns", "xi", "k_s", "b_s", "seed", "acc_rms",
+                                            "fdyn_rms", "travel_rms", "safety_margin",
+                                            "comfort", "safe", "status"]))
+        bad = int((columns["status"] != "ok").sum())
+        if bad:
+            print(f"# {bad} of {total} simulations failed (non-finite values)")
+    return 0
+
+
+def _road_ks(settings) -> list[tuple[str, float, str | None]]:
+    """(label, K, class letter) of each road the road command draws."""
+    from qcm_jax.road import k_from_psd, iso_class_psd
+
+    ks = settings["sweep"]["road_k"]
+    letters = settings["road"]["iso_class"]
+    if letters:
+        return [(f"ISO 8608 class {c}", float(k_from_psd(iso_class_psd(c)[1])), c)
+                for c in letters.split(",")]
+    if ks:
+        return [(f"K = {k:g}", float(k), None) for k in ks]
+    return [(f"K = {settings['road']['k']:g}", float(settings["road"]["k"]), None)]
+
+
+def _cmd_road(args) -> int:
+    from qcm_jax import io, scenario as sc
+    from qcm_jax.road import periodogram, psd_at_n0, road_grid, road_samples, validate_road
+
+    road_flags = [f for f in _SCENARIO_FLAGS if f[1] in ("road", "simulation")]
+    road_flags += [("--speed", "simulation", "speed", "scalar", "")]
+    road_flags += [("--road-k", "sweep", "road_k", "list", "")]
+    if args.opt_iso_class:
+        classes = [c.strip().upper() for t in args.opt_iso_class for c in t.split(",")]
+        bad = [c for c in classes if len(c) != 1 or c not in "ABCDEFGH"]
+        if bad:
+            raise UsageError(f"--iso-class = {bad[0]!r}: expected letters of A–H")
+        args.opt_iso_class = None
+    else:
+        classes = []
+    settings = _settings(args, [road_flags])
+    if classes:
+        settings["road"]["iso_class"] = ",".join(classes)
+    dtype = _enable_x64(settings)
+    roads = _road_ks(settings)
+    seeds = sc.road_seeds(settings)
+    base = sc.build_scenario({**settings, "road": {**settings["road"], "iso_class": ""}})
+    validate_road(base.road, base.speed, base.dt)
+    outputs = [p for p in (args.out, args.plot, args.psd) if p]
+    for path in outputs:
+        _check_out_file(path, args.force)
+    n_samples, length = road_grid(base.road, base.speed, base.dt)
+    t = np.arange(n_samples + 1) * base.dt
+    x = t * base.speed
+    columns = {"t": t, "x": x}
+    profiles, psds = [], []
+    for label, k, _letter in roads:
+        spec = base.road._replace(k=k, iso_class=None)
+        h = np.asarray(road_samples(spec, seeds, base.speed, base.dt, dtype=dtype))
+        for j, seed in enumerate(seeds):
+            name = "h" if len(roads) == 1 and len(seeds) == 1 else f"h_k{k:g}_seed{seed}"
+            columns[name] = h[j]
+        profiles.append((label if len(seeds) == 1 else f"{label}, seed {seeds[0]}", x, h[0]))
+        n, psd = periodogram(h, length)
+        keep = n <= spec.n_max * (1 + 1e-9)
+        psds.append((label, n[keep], psd[keep], float(psd_at_n0(k))))
+    title = (f"eq. 15 roads, L = {length:.6g} m, n = 1/L … {base.road.n_max:g} cycles/m, "
+             f"seed{'s' if len(seeds) > 1 else ''} {seeds[0]}"
+             + (f"…{seeds[-1]}" if len(seeds) > 1 else ""))
+    if args.out:
+        io.write_csv(args.out, columns)
+    if args.plot or args.psd:
+        from qcm_jax import plots
+
+        if args.plot:
+            io.save_figure(plots.plot_roads(profiles, title=title), args.plot)
+        if args.psd:
+            io.save_figure(plots.plot_road_psd(psds, title=title), args.psd)
+    if not args.quiet and not outputs:
+        for label, _n, _p, gd in psds:
+            h = columns[[c for c in columns if c.startswith("h")][0]]
+            print(f"{label}: G_d(n0) = {gd:.3g} m³, RMS height {np.sqrt(np.mean(h**2)) * 1e3:.3g}"
+                  f" mm over {length:.6g} m")
+    return 0
+
+
+def _cmd_sweep(args) -> int:
+    from qcm_jax import io, scenario as sc
+    from qcm_jax.progress import Progress
+    from qcm_jax.sweep import check_grid_size, run_sweep, summary_columns, to_npz_arrays
+    from qcm_jax.tables import format_table
+
+    class_ks = _class_ks(args)
+    settings = _settings(args, [_SCENARIO_FLAGS, _SWEEP_AXES])
+    if class_ks:
+        settings["sweep"]["road_k"] = class_ks
+    dtype = _enable_x64(settings)
+    scenario = sc.build_scenario(settings)
+    sw = settings["sweep"]
+    seeds = sc.road_seeds(settings)
+    n_total = (len(sw["speed"]) or 1) * (len(sw["road_k"]) or 1) * len(seeds) * len(sw["fn"]) \
+        * len(sw["xi"])
+    check_grid_size(n_total, len(seeds))
+    if args.out and _writer():
+        io.check_out_dir(args.out, force=args.force)
+    with Progress(n_total, "sweep", enabled=_progress_enabled(args)) as bar:
+        result = run_sweep(scenario, sw["fn"], sw["xi"], seeds, speeds=sw["speed"] or None,
+                           road_ks=sw["road_k"] or None,
+                           method=settings["simulation"]["method"], dtype=dtype,
+                           on_chunk=bar.update)
+    columns = summary_columns(result)
+    failed = int((result.status != 0).sum())
+    if args.out and _writer():
+        out = io.prepare_out_dir(args.out, force=args.force)
+        io.write_csv(out / "sweep.csv", columns)
+        io.write_npz(out / "sweep.npz", **to_npz_arrays(result))
+        meta = io.run_meta(settings, seeds=seeds.tolist(), command=[PROG, *sys.argv[1:]])
+        meta["command_name"] = "sweep"
+        meta["failed_simulations"] = failed
+        if not args.no_figures:
+            _sweep_figures(out, result, settings)
+        io.write_json(out / "meta.json", meta)
+    if not args.quiet and _writer():
+        print(f"# sweep: {n_total:,} simulations, {failed} failed; "
+              f"{_scenario_text(settings, scenario)}")
+        print(format_table(columns, ["f_ns", "xi", "speed", "road_k", "acc_rms_mean",
+                                     "acc_rms_std", "fdyn_rms_mean", "fdyn_rms_std"],
+                           max_rows=20, more="all in sweep.csv" if args.out else "use --out DIR"))
+    return 0
+
+
+def _sweep_figures(out, result, settings) -> None:
+    """fig6/fig7 curves (≤ 8 ξ values) and design-space maps (≥ 5 × 5 grids) per cell."""
+    from qcm_jax import io, plots
+    from qcm_jax.sweep import summarize
+
+    speeds, ks = result.coords["speed"], result.coords["road_k"]
+    fn, xi = result.coords["f_ns"], result.coords["xi"]
+    n_seed = len(result.coords["seed"])
+    for i, v in enumerate(speeds):
+        for j, k in enumerate(ks):
+            suffix = "" if len(speeds) * len(ks) == 1 else f"_v{v:g}_k{k:g}"
+            title = (f"K = {k:g}, v = {v:g} m/s, L = {settings['road']['length']:g} m, "
+                     f"{n_seed} road seed{'s' if n_seed > 1 else ''}")
+            stats = {m: summarize(result.values[m][i, j], axis=0)
+                     for m in ("acc_rms", "fdyn_rms")}
+            if len(xi) <= 8 and len(fn) >= 2:
+                for metric, name, fig_no in (("acc", "acc_rms", 6), ("fdyn", "fdyn_rms", 7)):
+                    band = n_seed > 1
+                    fig = plots.plot_metric_vs_fn(
+                        fn, xi, stats[name]["mean"].T,
+                        lo=stats[name]["p05"].T if band else None,
+                        hi=stats[name]["p95"].T if band else None,
+                        metric=metric, title=title,
+                    )
+                    label = "acc" if metric == "acc" else "fdyn"
+                    io.save_figure(fig, out / f"fig{fig_no}_{label}_vs_fn{suffix}.png")
+            if len(fn) >= 5 and len(xi) >= 5:
+                fig = plots.plot_design_maps(fn, xi, stats["acc_rms"]["mean"],
+                                             stats["fdyn_rms"]["mean"],
+                                             title=f"design space (seed mean): {title}")
+                io.save_figure(fig, out / f"design_maps{suffix}.png")
+
+
+def _one_design(settings):
+    from qcm_jax import scenario as sc
+
+    fn, xi, k_s, b_s = sc.design_grid(settings)
+    return fn, xi, k_s, b_s
+
+
+def _cmd_wheel_load(args) -> int:
+    from qcm_jax import io, plots, scenario as sc
+    from qcm_jax.simulate import trajectories, validate_scenario
+    from qcm_jax.vehicle import validate_design
+
+    settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN])
+    dtype = _enable_x64(settings)
+    scenario = sc.build_scenario(settings)
+    fn, xi, k_s, b_s = _one_design(settings)
+    if len(k_s) != 1:
+        raise UsageError(f"wheel-load: draws one design, got {len(k_s)} (give one --fn/--xi)")
+    validate_design(k_s, b_s)
+    validate_scenario(scenario, k_s)
+    p = _check_out_file(args.plot, args.force)
+    seed = int(sc.road_seeds(settings)[0])
+    t, _h, y = trajectories(scenario, k_s, b_s, [seed], dtype=dtype)
+    title = (f"f_ns = {fn[0]:.3g} Hz, ξ_s = {xi[0]:.3g} (k_s = {k_s[0]:.0f} N/m, "
+             f"b_s = {b_s[0]:.0f} N·s/m); {_scenario_text(settings, scenario)}, seed {seed}")
+    io.save_figure(plots.plot_wheel_load(t, y[0, 0, :, 1], scenario.vehicle.static_load,
+                                         title=title), p)
+    return 0
+
+
+def _cmd_response(args) -> int:
+    from qcm_jax import io, plots, scenario as sc
+    from qcm_jax.vehicle import mode_frequencies_hz, transfer_functions, validate_design
+    from qcm_jax.weighting import wk_response
+
+    settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN])
+    scenario = sc.build_scenario(settings)
+    fn, xi, k_s, b_s = _one_design(settings)
+    validate_design(k_s, b_s)
+    p = _check_out_file(args.plot, args.force)
+    f = np.logspace(-1, 2, 1200)
+    responses, modes = [], []
+    weighted = settings["simulation"]["comfort"] == "weighted"
+    for i in range(len(k_s)):
+        h_acc, h_fdyn, _ = transfer_functions(scenario.vehicle, k_s[i], b_s[i], 2j * np.pi * f)
+        if weighted:
+            h_acc = h_acc * np.asarray(wk_response(f))
+        label = f"f_ns = {fn[i]:.3g} Hz, ξ_s = {xi[i]:.3g}"
+        responses.append((label, np.abs(h_acc), np.abs(h_fdyn)))
+        bounce, hop = mode_frequencies_hz(scenario.vehicle, k_s[i])
+        modes.append((label, float(bounce), float(hop)))
+    title = ("frequency response per unit road displacement"
+             + (" (z̈_s W_k-weighted)" if weighted else ""))
+    io.save_figure(plots.plot_frequency_response(f, responses, modes=modes, title=title), p)
+    return 0
+
+
+def _resume_settings(args, given: bool) -> dict:
+    """The settings a ``--resume DIR`` run continues with, or a one-line error."""
+    from qcm_jax import io, scenario as sc
+
+    folder = Path(args.resume)
+    run_file = folder / "run.json"
+    if not run_file.exists():
+        raise UsageError(f"--resume {folder}: no run.json there (not an optimize output)")
+    try:
+        saved = json.loads(run_file.read_text())
+    except (OSError, ValueError):
+        raise UsageError(f"--resume {folder}: run.json is unreadable or corrupt") from None
+    version = io.run_meta({}).get("version")
+    if saved.get("version") != version:
+        raise UsageError(f"--resume {folder}: made by qcm-jax {saved.get('version')}, this is "
+                         f"{version}; start a new run")
+    saved_settings = sc.check(saved.get("settings", {}))
+    if given:
+        # The given flags on top of the run's own settings (or of --config): only what the
+        # user asked for can differ, not every setting left at its default.
+        settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _OPTIMIZE],
+                             base=saved_settings)
+        if args.constrained:
+            settings["optimize"]["constrained"] = True
+        if args.no_polish:
+            settings["optimize"]["polish"] = False
+        diffs = _settings_differences(saved_settings, settings)
+        diffs = [d for d in diffs if not d.startswith("optimize.checkpoint_every")]
+        if diffs:
+            raise UsageError(f"--resume {folder}: settings differ from the run's: {diffs[0]}"
+                             + (f" (and {len(diffs) - 1} more)" if len(diffs) > 1 else ""))
+    return saved_settings
+
+
+def _grid(settings):
+    o = settings["optimize"]
+    return (o["grid_fn"], o["grid_xi"]) if o["grid_fn"] >= 2 and o["grid_xi"] >= 2 else None
+
+
+def _cmd_optimize(args) -> int:
+    from qcm_jax import io, study
+    from qcm_jax.progress import Progress
+
+    settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _OPTIMIZE])
+    if args.constrained:
+        settings["optimize"]["constrained"] = True
+    if args.no_polish:
+        settings["optimize"]["polish"] = False
+    given = any(getattr(args, _dest(f[0]), None) is not None
+                for f in _SCENARIO_FLAGS + _SINGLE_ROAD + _OPTIMIZE) or bool(args.config)
+    if args.resume:
+        if args.out and Path(args.out) != Path(args.resume):
+            raise UsageError("--resume DIR writes into DIR; leave out --out (or give the same)")
+        settings = _resume_settings(args, given)
+        out_dir = Path(args.resume)
+    else:
+        out_dir = Path(args.out) if args.out else None
+    _enable_x64(settings)
+    problem = study.problem_from_settings(settings)
+    from qcm_jax.optimize import validate_problem
+
+    validate_problem(problem)
+    if out_dir is not None and not args.resume and _writer():
+        io.check_out_dir(out_dir, force=args.force)
+    o = settings["optimize"]
+    runs = 1 + (settings["simulation"]["seeds"] > 1)
+    if out_dir is not None and _writer():
+        out_dir = io.prepare_out_dir(out_dir, force=True) if args.resume else \
+            io.prepare_out_dir(out_dir, force=args.force)
+        meta = io.run_meta(settings, seeds=list(map(int, study.sc_lib.road_seeds(settings))),
+                           command=[PROG, *sys.argv[1:]])
+        meta["command_name"] = "optimize"
+        meta["status"] = "running"
+        if not (out_dir / "run.json").exists() or not args.resume:
+            io.write_json(out_dir / "run.json", meta)
+    with Progress(o["generations"] * runs, "optimize", enabled=_progress_enabled(args)) as bar:
+        summary = study.optimize_study(
+            settings, out_dir if _writer() else None, resume=bool(args.resume),
+            grid=None if args.no_grid else _grid(settings), figures=not args.no_figures,
+            progress=bar.update, command=[PROG, *sys.argv[1:]],
+        )
+    if not args.quiet and _writer():
+        r = summary["recommended"]
+        hv = summary["hypervolume"]
+        print(f"# {summary['front_points']} Pareto designs in {summary['seconds']:.1f} s; "
+              + (f"hypervolume {hv['hv_ratio_to_grid']:.4f} of the dense grid's; "
+                 if "hv_ratio_to_grid" in hv else "")
+              + f"recommended f_ns = {r['f_ns']:.3f} Hz, ξ_s = {r['xi']:.3f}, "
+              f"k_s = {r['k_s']:.0f} N/m, b_s = {r['b_s']:.0f} N·s/m")
+        from qcm_jax.tables import format_table
+
+        print(format_table(summary["pareto"], ["f_ns", "xi", "k_s", "b_s", "acc_rms",
+                                               "fdyn_rms", "safety_margin", "comfort"],
+                           max_rows=30, more="all in pareto.csv" if out_dir else "use --out"))
+    return 0
+
+
+def _cmd_reproduce(args) -> int:
+    from qcm_jax import io
+    from qcm_jax.optimize import validate_problem
+    from qcm_jax.progress import Progress
+    from qcm_jax.reproduce import reproduce
+    from qcm_jax.study import problem_from_settings
+
+    if args.opt_seeds is None and not args.config:
+        args.opt_seeds = "8"  # Monte Carlo bands and a robust front by default
+    settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _OPTIMIZE])
+    _enable_x64(settings)
+    validate_problem(problem_from_settings(settings))
+    if _writer():
+        io.check_out_dir(args.out, force=args.force)
+        out = io.prepare_out_dir(args.out, force=args.force)
+    else:
+        out = None
+    n = settings["simulation"]["seeds"]
+    total = 1005 * n + settings["optimize"]["generations"] * 2
+    with Progress(total, "reproduce", enabled=_progress_enabled(args)) as bar:
+        summary = reproduce(settings, out, progress=bar.update, command=[PROG, *sys.argv[1:]])
+    if not args.quiet and _writer():
+        r = summary["recommended"]
+        print(f"# reproduced the paper into {args.out} in {summary['seconds']:.0f} s: "
+              f"recommended f_ns = {r['f_ns']:.3f} Hz, ξ_s = {r['xi']:.3f}, "
+              f"k_s = {r['k_s']:.0f} N/m, b_s = {r['b_s']:.0f} N·s/m; see report.md")
+    return 0
+
+
+def _cmd_rerun(args) -> int:
+    """Run again what made DIR, from its meta.json, into a new folder."""
+    folder = Path(args.dir)
+    meta_file = folder / "meta.json"
+    try:
+        meta = json.loads(meta_file.read_text())
+    except FileNotFoundError:
+        raise UsageError(f"rerun {folder}: no meta.json there") from None
+    except (OSError, ValueError):
+        raise UsageError(f"rerun {folder}: meta.json is unreadable or corrupt") from None
+    name = meta.get("command_name")
+    if name not in ("simulate", "sweep", "optimize", "reproduce"):
+        raise UsageError(f"rerun {folder}: meta.json names no rerunnable command ({name!r})")
+    out = args.out or f"{folder.as_posix().rstrip('/')}_rerun"
+    argv = [name, "--out", out, "--quiet"] + (["--force"] if args.force else [])
+    from qcm_jax.cli import build_parser
+
+    sub_args = build_parser().parse_args(argv)
+    sub_args.preset_settings = meta.get("settings", {})
+    return int(sub_args.handler(sub_args) or 0)
+
+
+def _cmd_config(args) -> int:
+    from qcm_jax import config, scenario
+
+    settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN, _OPTIMIZE])
+    sys.stdout.write(config.format_scenario(settings, scenario.SCHEMA,
+                                            header="effective settings (qcm-jax config)"))
+    return 0
