@@ -339,6 +339,8 @@ def _cmd_optimize(args) -> int:
         settings["optimize"]["constrained"] = True
     if args.no_polish:
         settings["optimize"]["polish"] = False
+    if args.no_grid:
+        settings["optimize"]["grid_fn"] = settings["optimize"]["grid_xi"] = 0
     given = any(getattr(args, _dest(f[0]), None) is not None
                 for f in _SCENARIO_FLAGS + _SINGLE_ROAD + _OPTIMIZE) or bool(args.config)
     if args.resume:
@@ -432,6 +434,9 @@ def _cmd_rerun(args) -> int:
         raise UsageError(f"rerun {folder}: meta.json names no rerunnable command ({name!r})")
     out = args.out or f"{folder.as_posix().rstrip('/')}_rerun"
     argv = [name, "--out", out, "--quiet"] + (["--force"] if args.force else [])
+    # Output-only flags are not settings; take them from the recorded command line.
+    recorded = [str(a) for a in (meta.get("command") or [])]
+    argv += [f for f in ("--no-figures", "--no-grid") if f in recorded]
     from qcm_jax.cli import build_parser
 
     sub_args = build_parser().parse_args(argv)
