@@ -25,6 +25,7 @@ M + 1 samples t_k = k·dt, k = 0 … M, covering the road from x = 0 to x = L' (
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -199,9 +200,15 @@ def road_samples(
     if key is None:
         key = jax.random.PRNGKey(ROAD_STREAM)
     n_samples, length = road_grid(spec, speed, dt)
-    amps = jnp.asarray(harmonic_amplitudes(spec, length), dtype)
-    phases = road_phases(key, seeds, amps.shape[0])
-    h = synthesize(amps, phases, n_samples)
+    amps = harmonic_amplitudes(spec, length)
+    seeds = jnp.asarray(np.atleast_1d(np.asarray(seeds)), dtype=jnp.uint32)
+    return _road_samples(key, seeds, jnp.asarray(amps, dtype), n_samples=n_samples)
+
+
+@functools.partial(jax.jit, static_argnames=("n_samples",))
+def _road_samples(key, seeds, amps, *, n_samples):
+    # One compiled call (cached on disk by the CLI) instead of a dozen small eager ones.
+    h = synthesize(amps, road_phases(key, seeds, amps.shape[0]), n_samples)
     return jnp.concatenate([h, h[..., :1]], axis=-1)
 
 

@@ -317,7 +317,7 @@ def _pad(x, size):
     extra = size - x.shape[0]
     if extra <= 0:
         return x
-    return jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)], axis=0)
+    return np.concatenate([x, np.repeat(x[-1:], extra, axis=0)], axis=0)
 
 
 def simulate(
@@ -441,8 +441,7 @@ def _chunked(run, k_s, b_s, roads, max_batch: int, on_chunk=None, mesh=None) -> 
     design_cap = max(per_device, max_batch // road_chunk)
     design_chunk = min(max(per_device, _next_pow2(n_designs)), design_cap)
     design_chunk = -(-design_chunk // per_device) * per_device
-    if mesh is not None:
-        k_s, b_s, roads = np.asarray(k_s), np.asarray(b_s), np.asarray(roads)
+    k_s, b_s, roads = np.asarray(k_s), np.asarray(b_s), np.asarray(roads)
     rows = []
     for r0 in range(0, n_roads, road_chunk):
         rd = _pad(roads[r0 : r0 + road_chunk], road_chunk)

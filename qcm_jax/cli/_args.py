@@ -264,7 +264,7 @@ def _compilation_cache() -> None:
     except OSError:
         return  # an unwritable home is no reason to fail; run without the cache
     jax.config.update("jax_compilation_cache_dir", where)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
