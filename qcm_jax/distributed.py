@@ -67,7 +67,7 @@ def use_cpu_devices(n: int) -> None:
     jax.config.update("jax_num_cpu_devices", n)
 
 
-def check_coordinator(address: str, timeout_s: float = 10.0) -> None:
+def check_coordinator(address: str) -> None:
     """Fail fast, with a clear message, when a coordinator ``HOST:PORT`` cannot be reached."""
     host, sep, port = address.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:

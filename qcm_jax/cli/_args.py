@@ -307,19 +307,24 @@ def _check_out_file(path: str, force: bool) -> Path:
     return p
 
 
-def _class_ks(args) -> list[float] | None:
-    """``--iso-class`` letters (a list) as K values (the classes' geometric means)."""
-    from qcm_jax.road import iso_class_psd, k_from_psd
-
+def _class_letters(args) -> list[str]:
+    """``--iso-class`` letters (consumed from ``args``), validated; [] when not given."""
     if not getattr(args, "opt_iso_class", None):
-        return None
+        return []
     letters = [c.strip().upper() for t in args.opt_iso_class for c in t.split(",")]
     bad = [c for c in letters if len(c) != 1 or c not in "ABCDEFGH"]
     if bad:
         raise UsageError(f"--iso-class = {bad[0]!r}: expected letters of A–H")
     args.opt_iso_class = None
-    return [float(k_from_psd(iso_class_psd(c)[1])) for c in letters]
+    return letters
 
+
+def _class_ks(args) -> list[float] | None:
+    """``--iso-class`` letters as K values (the classes' geometric means), or None."""
+    from qcm_jax.road import iso_class_psd, k_from_psd
+
+    letters = _class_letters(args)
+    return [float(k_from_psd(iso_class_psd(c)[1])) for c in letters] or None
 
 
 def _settings_differences(a: dict, b: dict) -> list[str]:

@@ -24,6 +24,7 @@ from qcm_jax.cli._args import (
     _scenario_text,
     _check_out_file,
     _class_ks,
+    _class_letters,
     _settings_differences,
 )
 
@@ -102,14 +103,7 @@ def _cmd_road(args) -> int:
     road_flags = [f for f in _SCENARIO_FLAGS if f[1] in ("road", "simulation")]
     road_flags += [("--speed", "simulation", "speed", "scalar", "")]
     road_flags += [("--road-k", "sweep", "road_k", "list", "")]
-    if args.opt_iso_class:
-        classes = [c.strip().upper() for t in args.opt_iso_class for c in t.split(",")]
-        bad = [c for c in classes if len(c) != 1 or c not in "ABCDEFGH"]
-        if bad:
-            raise UsageError(f"--iso-class = {bad[0]!r}: expected letters of A–H")
-        args.opt_iso_class = None
-    else:
-        classes = []
+    classes = _class_letters(args)
     settings = _settings(args, [road_flags])
     if classes:
         settings["road"]["iso_class"] = ",".join(classes)
@@ -234,13 +228,6 @@ def _sweep_figures(out, result, settings) -> None:
                 io.save_figure(fig, out / f"design_maps{suffix}.png")
 
 
-def _one_design(settings):
-    from qcm_jax import scenario as sc
-
-    fn, xi, k_s, b_s = sc.design_grid(settings)
-    return fn, xi, k_s, b_s
-
-
 def _cmd_wheel_load(args) -> int:
     from qcm_jax import io, plots, scenario as sc
     from qcm_jax.simulate import trajectories, validate_scenario
@@ -249,7 +236,7 @@ def _cmd_wheel_load(args) -> int:
     settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN])
     dtype = _enable_x64(settings)
     scenario = sc.build_scenario(settings)
-    fn, xi, k_s, b_s = _one_design(settings)
+    fn, xi, k_s, b_s = sc.design_grid(settings)
     if len(k_s) != 1:
         raise UsageError(f"wheel-load: draws one design, got {len(k_s)} (give one --fn/--xi)")
     validate_design(k_s, b_s)
@@ -271,7 +258,7 @@ def _cmd_response(args) -> int:
 
     settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN])
     scenario = sc.build_scenario(settings)
-    fn, xi, k_s, b_s = _one_design(settings)
+    fn, xi, k_s, b_s = sc.design_grid(settings)
     validate_design(k_s, b_s)
     p = _check_out_file(args.plot, args.force)
     f = np.logspace(-1, 2, 1200)

@@ -149,3 +149,10 @@ def _outside_legend(ax: Axes, handles=None, **kwargs):
 # --------------------------------------------------------------------------------------------
 # Roads (§2.4)
 # --------------------------------------------------------------------------------------------
+
+
+def _star(ax: Axes, x: float, y: float, label: str, *, ms: float, zorder: float):
+    """The recommended-design marker shared by maps and fronts."""
+    (star,) = ax.plot([x], [y], marker="*", ms=ms, color="#E69F00", mec="black", mew=1.0,
+                      ls="none", zorder=zorder, label=label)
+    return star

@@ -11,6 +11,7 @@ from matplotlib.ticker import MaxNLocator
 from qcm_jax.criteria import COMFORT_LIMIT
 
 from qcm_jax.plots._base import (
+    _star,
     FDYN_LIMIT,
     FEASIBLE_COLOR,
     WIDE,
@@ -89,18 +90,7 @@ def plot_pareto(
             label=f"{label} ({acc.size} designs)",
         )
     if star is not None:
-        ax.plot(
-            [star[1]],
-            [star[2]],
-            marker="*",
-            ms=17,
-            color="#E69F00",
-            mec="black",
-            mew=1.0,
-            ls="none",
-            zorder=6,
-            label=star[0],
-        )
+        _star(ax, star[1], star[2], star[0], ms=17, zorder=6)
         ax.annotate(
             f"{star[0]}\n{star[1]:.3g} m/s², {star[2]:.0f} N",
             (star[1], star[2]),

@@ -15,6 +15,7 @@ from matplotlib.ticker import MaxNLocator, NullFormatter
 from qcm_jax.criteria import COMFORT_BOUNDS, COMFORT_LIMIT
 
 from qcm_jax.plots._base import (
+    _star,
     FDYN_LIMIT,
     FEASIBLE_COLOR,
     WIDE,
@@ -293,19 +294,7 @@ def _highlight_design(ax: Axes, highlight) -> list:
     if highlight is None:
         return []
     name, f0, x0 = _unpack("highlight", highlight, 3)
-    (star,) = ax.plot(
-        [float(f0)],
-        [float(x0)],
-        marker="*",
-        ms=15,
-        color="#E69F00",
-        mec="black",
-        mew=1.0,
-        ls="none",
-        zorder=8,
-        label=str(name),
-    )
-    return [star]
+    return [_star(ax, float(f0), float(x0), str(name), ms=15, zorder=8)]
 
 
 def plot_design_maps(
