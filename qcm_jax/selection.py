@@ -83,6 +83,14 @@ def recommend(acc: dict, fdyn: dict, static_force: float):
     return best, rank, rule
 
 
+def _seed_statistics(name: str, metrics) -> dict:
+    """``acc_<name>, acc_sd_<name>, fdyn_<name>, fdyn_sd_<name>``: mean and sd over the seeds."""
+    a = np.asarray(metrics.acc_rms, np.float64)
+    f = np.asarray(metrics.fdyn_rms, np.float64)
+    return {f"acc_{name}": a.mean(0), f"acc_sd_{name}": a.std(0),
+            f"fdyn_{name}": f.mean(0), f"fdyn_sd_{name}": f.std(0)}
+
+
 def table5_columns(fn, xi, k_s, b_s, evaluations: dict, static_force: float):
     """``table5.csv`` columns for designs and their :func:`evaluate_conditions` results."""
     limit = criteria.safety_limit(static_force)
@@ -90,13 +98,8 @@ def table5_columns(fn, xi, k_s, b_s, evaluations: dict, static_force: float):
             "k_s": np.asarray(k_s), "b_s": np.asarray(b_s)}
     acc, fdyn = {}, {}
     for name, m in evaluations.items():
-        a = np.asarray(m.acc_rms, np.float64)
-        f = np.asarray(m.fdyn_rms, np.float64)
-        acc[name], fdyn[name] = a.mean(0), f.mean(0)
-        cols[f"acc_{name}"] = acc[name]
-        cols[f"acc_sd_{name}"] = a.std(0)
-        cols[f"fdyn_{name}"] = fdyn[name]
-        cols[f"fdyn_sd_{name}"] = f.std(0)
+        cols.update(_seed_statistics(name, m))
+        acc[name], fdyn[name] = cols[f"acc_{name}"], cols[f"fdyn_{name}"]
         cols[f"comfort_{name}"] = criteria.comfort_indicator(acc[name])
         cols[f"unsafe_{name}"] = np.where(fdyn[name] > limit, "*", "")
     best, rank, rule = recommend(acc, fdyn, static_force)
@@ -121,13 +124,7 @@ def paper_comparison_columns(evaluations: dict) -> dict:
     paper = paper_table5()
     cols = {"n": paper["n"].astype(int), "k_s": paper["k_s"], "b_s": paper["b_s"]}
     for name, _, _ in CONDITIONS:
-        m = evaluations[name]
-        a = np.asarray(m.acc_rms, np.float64)
-        f = np.asarray(m.fdyn_rms, np.float64)
-        cols[f"acc_{name}"] = a.mean(0)
-        cols[f"acc_sd_{name}"] = a.std(0)
-        cols[f"fdyn_{name}"] = f.mean(0)
-        cols[f"fdyn_sd_{name}"] = f.std(0)
+        cols.update(_seed_statistics(name, evaluations[name]))
         cols[f"paper_acc_{name}"] = paper[f"acc_{name}"]
         cols[f"paper_fdyn_{name}"] = paper[f"fdyn_{name}"]
     return cols
