@@ -422,6 +422,29 @@ def _next_pow2(n: int) -> int:
     return 1 << max(0, int(n) - 1).bit_length()
 
 
+def _chunk_shape(n_roads: int, n_designs: int, max_batch: int, per_device: int):
+    """(roads, designs) of one compiled chunk: at most ``max_batch`` simulations if it can.
+
+    Every padded road or design is a whole simulation of wasted work, so roads are padded
+    only to the 2 that determinism needs (10 seeds padded to 16 once cost 38 % of the time),
+    and a grid too big for one chunk is cut into equal chunks. Designs that all fit in one
+    chunk are padded to a power of two, so that batches of nearby sizes share one compilation
+    (which costs more than a few padded designs). Designs come in whole ``per_device`` lanes.
+    """
+    road_chunk = max(2, _equal_part(n_roads, max(1, max_batch // per_device)))
+    design_cap = max(per_device, max_batch // road_chunk // per_device * per_device)
+    if n_designs <= design_cap:
+        design_chunk = min(max(per_device, _next_pow2(n_designs)), design_cap)
+    else:
+        design_chunk = _equal_part(n_designs, design_cap)
+    return road_chunk, -(-design_chunk // per_device) * per_device
+
+
+def _equal_part(n: int, cap: int) -> int:
+    """Size of each of the fewest equal parts (the last one padded) of n items, ≤ cap each."""
+    return -(-n // -(-n // cap))
+
+
 def _chunked(run, k_s, b_s, roads, max_batch: int, on_chunk=None, mesh=None) -> Metrics:
     """Apply ``run`` over (road, design) chunks of at most ``max_batch`` simulations.
 
@@ -434,13 +457,8 @@ def _chunked(run, k_s, b_s, roads, max_batch: int, on_chunk=None, mesh=None) -> 
     # last bit (FMA contraction); a length-1 road axis is simplified away likewise. So every
     # chunk holds ≥ 2 roads and a multiple of LANES designs per device: then each simulation
     # takes the same instructions whatever the batch, chunking, order or device count.
-    # Chunks are also padded to powers of two so that batches of nearby sizes share one
-    # compilation (compiling costs more than a few padded designs).
     per_device = LANES * (1 if mesh is None else mesh.size)
-    road_chunk = max(2, min(_next_pow2(n_roads), max_batch))
-    design_cap = max(per_device, max_batch // road_chunk)
-    design_chunk = min(max(per_device, _next_pow2(n_designs)), design_cap)
-    design_chunk = -(-design_chunk // per_device) * per_device
+    road_chunk, design_chunk = _chunk_shape(n_roads, n_designs, max_batch, per_device)
     k_s, b_s, roads = np.asarray(k_s), np.asarray(b_s), np.asarray(roads)
     rows = []
     for r0 in range(0, n_roads, road_chunk):

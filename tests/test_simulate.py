@@ -5,6 +5,7 @@ import scipy.signal
 import jax.numpy as jnp
 from qcm_jax import road as road_lib
 from qcm_jax.simulate import (
+    _chunk_shape,
     STATUS_NONFINITE,
     STATUS_OK,
     Scenario,
@@ -215,3 +216,19 @@ def test_float64_needs_x64(monkeypatch):
     with jax.enable_x64(False):
         with pytest.raises(ValueError, match="x64"):
             simulate(PAPER, [1000.0], [100.0], [0], dtype=np.float64)
+
+
+@pytest.mark.parametrize("n_roads, n_designs", [(1, 1), (10, 10_000), (10, 1_000), (8, 4096),
+                                                (1000, 1), (257, 3), (3, 48_000), (32, 1005)])
+@pytest.mark.parametrize("per_device", [16, 32])
+def test_chunks_are_whole_lanes_with_little_padding(n_roads, n_designs, per_device):
+    max_batch = 4096 * per_device // 16
+    roads, designs = _chunk_shape(n_roads, n_designs, max_batch, per_device)
+    assert roads >= 2 and designs % per_device == 0
+    assert roads * designs <= max_batch
+    n_chunks = -(-n_roads // roads) * -(-n_designs // designs)
+    padded = n_chunks * roads * designs
+    # Beyond what lanes and the 2-road minimum force, at most one power-of-two doubling of a
+    # single chunk, or a few percent when the grid needs several chunks.
+    least = max(2, n_roads) * -(-n_designs // per_device) * per_device
+    assert padded <= (2 * least if n_chunks == 1 else 1.06 * least + roads * per_device)
