@@ -25,7 +25,6 @@ import numpy as np
 
 from qcm_jax import nsga2
 from qcm_jax.nsga2 import _problems as problems
-from qcm_jax.nsga2._algorithm import _step, _step_jit
 
 REF = np.array([1.1, 1.1])
 OURS = {"zdt1": problems.zdt1, "zdt2": problems.zdt2, "zdt3": problems.zdt3}
@@ -71,7 +70,8 @@ def run_pymoo(name, pop, gens, seed):
     from pymoo.problems import get_problem
 
     start = time.perf_counter()
-    res = minimize(get_problem(name), NSGA2(pop_size=pop), ("n_gen", gens), seed=seed, verbose=False)
+    res = minimize(get_problem(name), NSGA2(pop_size=pop), ("n_gen", gens), seed=seed,
+                   verbose=False)
     return time.perf_counter() - start, hypervolume(np.asarray(res.F, np.float64)), res
 
 
@@ -131,35 +131,49 @@ def run_mutations(config):
 
 
 def run_driver_overhead():
-    """Per-generation cost of the Python-driven jitted step against lax.scan over 50 steps."""
+    """Per-generation cost of each way of driving a run, and whether their numbers agree.
+
+    `minimize` without a callback (16 generations per compiled call), with a no-op callback
+    (the same calls, plus a host copy of each chunk's states and a Python call per
+    generation), and a Python loop of `nsga2.step` (one compiled call per generation).
+    """
     out = {}
-    options = nsga2.Options()
+    gens = 48
     for pop in (100, 1000):
-        state = nsga2.minimize(problems.zdt1, LOWER, UPPER, pop_size=pop, n_generations=2).state
-        statics = dict(objective=problems.zdt1, constraints=None, options=options)
+        kw = dict(pop_size=pop, n_generations=gens, seed=1, ref_point=REF)
+        options = nsga2.Options()
 
-        def body(s, _):
-            return _step(s, (), **statics), None
+        def plain():
+            return nsga2.minimize(problems.zdt1, LOWER, UPPER, **kw).state
 
-        scan = jax.jit(lambda s: jax.lax.scan(body, s, length=50)[0])
-        jax.block_until_ready(scan(state))
-        jax.block_until_ready(_step_jit(state, (), **statics))
-        loop_t, scan_t = [], []
-        for _ in range(5):
-            s = state
-            start = time.perf_counter()
-            for _ in range(50):
-                s = _step_jit(s, (), **statics)
-            jax.block_until_ready(s)
-            loop_t.append((time.perf_counter() - start) / 50)
-            start = time.perf_counter()
-            jax.block_until_ready(scan(state))
-            scan_t.append((time.perf_counter() - start) / 50)
-        same = all(np.array_equal(a, b) for a, b in zip(scan(state), s))
-        out[str(pop)] = dict(python_loop_s=min(loop_t), scan_s=min(scan_t),
-                             overhead_s=min(loop_t) - min(scan_t), bit_identical=bool(same))
-        print(f"pop {pop}: python loop {min(loop_t) * 1e6:.0f} us/gen, lax.scan "
-              f"{min(scan_t) * 1e6:.0f} us/gen, bit-identical {same}", flush=True)
+        def watched():
+            return nsga2.minimize(problems.zdt1, LOWER, UPPER, callback=lambda g, s: None,
+                                  **kw).state
+
+        def stepped():
+            state = nsga2.init(jax.random.key(1), problems.zdt1, LOWER, UPPER, pop_size=pop,
+                               ref_point=REF, options=options)
+            for _ in range(gens):
+                state = nsga2.step(state, problems.zdt1, options=options)
+            return state
+
+        times, finals = {}, {}
+        for name, run in (("no_callback", plain), ("callback", watched), ("step_loop", stepped)):
+            jax.block_until_ready(run())
+            best = np.inf
+            for _ in range(5):
+                start = time.perf_counter()
+                finals[name] = jax.block_until_ready(run())
+                best = min(best, time.perf_counter() - start)
+            times[name] = best / gens
+        same = all(
+            all(np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
+                for a, b in zip(finals["no_callback"], finals[other]))
+            for other in ("callback", "step_loop")
+        )
+        out[str(pop)] = dict(s_per_gen=times, bit_identical=bool(same))
+        print(f"pop {pop}: " + ", ".join(f"{k} {v * 1e6:.0f} us/gen" for k, v in times.items())
+              + f"; bit-identical {same}", flush=True)
     return out
 
 

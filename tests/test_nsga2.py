@@ -11,7 +11,7 @@ import pytest
 
 from qcm_jax import nsga2
 from qcm_jax.nsga2 import _problems as problems
-from qcm_jax.nsga2._algorithm import _step_jit
+from qcm_jax.nsga2._algorithm import _run_chunk
 
 # ---------------------------------------------------------------------------------------------
 # Brute-force references (O(N^2) Python loops, written independently of the package)
@@ -367,11 +367,38 @@ def test_resume_from_npz_checkpoint_equals_uninterrupted_run(tmp_path):
         )
 
 
+@pytest.mark.parametrize("mutation", nsga2.MUTATIONS)
+def test_callback_and_chunking_never_change_the_numbers(mutation):
+    # Before every generation ran in one compiled scan, a run driven per generation from
+    # Python (with a callback) and a scanned run differed in the last bits for the Gaussian
+    # mutations: XLA fused the step differently inside the loop.
+    kw = dict(SMALL, mutation=mutation, n_generations=37)  # 38 steps: chunks 16 + 16 + 6
+    plain = nsga2.minimize(problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=2, **kw)
+    seen = []
+    watched = nsga2.minimize(problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=2,
+                             callback=lambda g, s: seen.append(g), **kw)
+    assert seen == list(range(1, 38))
+    assert_results_equal(plain, watched)
+    for a, b in zip(plain.history, watched.history):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_callback_stop_returns_that_generation():
+    kw = dict(SMALL, n_generations=40)
+    stopped = nsga2.minimize(problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=6,
+                             callback=lambda g, s: g == 21, **kw)
+    assert int(stopped.state.generation) == 21
+    np.testing.assert_array_equal(stopped.history.generation, np.arange(1, 22))
+    shorter = nsga2.minimize(problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=6,
+                             **dict(kw, n_generations=21))
+    assert_results_equal(stopped, shorter)
+
+
 def test_second_call_does_not_recompile():
     nsga2.minimize(problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=0, **SMALL)
-    size = _step_jit._cache_size()
+    size = _run_chunk._cache_size()
     nsga2.minimize(problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=1, **SMALL)
-    assert _step_jit._cache_size() == size
+    assert _run_chunk._cache_size() == size
 
 
 def test_low_level_init_step_equal_minimize():

@@ -8,19 +8,25 @@ is a pure function of it, compiled once per (objective, constraints, options, sh
 from __future__ import annotations
 
 import dataclasses
+from functools import partial
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
+
+from ._order import lexsort
 
 from ._crowding import crowding_distance
 from ._indicators import hypervolume_2d, spread
+from ._random import THREEFRY_UNROLLED
 from ._selection import duplicate_rows, survivors, tournament_from_bits
 from ._sorting import constrained_rank
 from ._variation import (
     gaussian_from_bits,
+    gaussian_noise,
     one_fifth_rule,
     polynomial_from_bits,
     sbx_from_bits,
@@ -29,7 +35,8 @@ from ._variation import (
 )
 
 __all__ = [
-    "Options", "State", "History", "Result", "init", "step", "MUTATIONS", "DEFAULT_MUTATION"
+    "Options", "State", "History", "Result", "init", "step", "MUTATIONS", "DEFAULT_MUTATION",
+    "CHUNK",
 ]
 
 MUTATIONS = ("polynomial", "gaussian_one_fifth", "gaussian_self_adaptive")
@@ -144,7 +151,7 @@ def _indicators(f, violation, rank, ref_point):
     first = (rank == jnp.min(rank)) & valid
     if f.shape[1] == 2:
         # One sort by (f1, f2) serves both indicators.
-        order = jnp.lexsort((f[:, 1], f[:, 0]))
+        order = lexsort((f[:, 1], f[:, 0]))
         f_sorted = f[order]
         hv = hypervolume_2d(f_sorted, ref_point, mask=feasible[order], presorted=True)
         spr = spread(f_sorted, first[order], presorted=True)
@@ -194,15 +201,44 @@ def _blank_state(key_data, lower, upper, ref_point, pop_size, n_obj, sigma_init)
     )
 
 
-def _step(state, args, *, objective, constraints, options):
+class _Draws(NamedTuple):
+    """A generation's randomness: raw key data, uniform words and Gaussian-mutation noise."""
+
+    next_key: jax.Array  # (2,) the next generation's key
+    sigma_key: jax.Array  # (2,) self-adaptive step sizes
+    bits: jax.Array  # (n_words,) uint32
+    noise: jax.Array  # (pop, n_var) N(0, 1) from evosax, or (0,) for polynomial mutation
+
+
+def _bit_sizes(pop_size, n_var):
+    """Uniform words of one generation: tournament, mating, SBX, mutation (and first sample)."""
+    half = pop_size // 2
+    return (2 * pop_size, half, half * n_var, pop_size * n_var)
+
+
+def _draws(key_data, pop_size, n_var, options) -> _Draws:
+    # Same stream as jax's default threefry, unrolled so that it fuses (see _random.py).
+    key = jax.random.wrap_key_data(key_data, impl=THREEFRY_UNROLLED)
+    key, key_bits, key_normal, key_sigma = jax.random.split(key, 4)
+    # All uniform words of a generation in one draw.
+    bits = jax.random.bits(key_bits, (sum(_bit_sizes(pop_size, n_var)),), jnp.uint32)
+    if options.mutation == "polynomial":
+        noise = jnp.zeros((0,), jnp.float32)
+    else:
+        noise = gaussian_noise(key_normal, (pop_size, n_var))
+    data = jax.random.key_data
+    return _Draws(data(key), data(key_sigma), bits, noise)
+
+
+def _step(state, args, draws=None, *, objective, constraints, options):
+    """One generation; `draws` is its randomness when drawn ahead (see `_run_chunk`)."""
     pop_size, n_var = state.x.shape
     half = pop_size // 2
-    key = jax.random.wrap_key_data(state.key)
-    key, key_bits, key_normal, key_sigma = jax.random.split(key, 4)
-    # All uniform bits of a generation in one draw: on CPU each threefry call is a rolled loop
-    # whose fixed cost dominates at small populations.
-    sizes = (2 * pop_size, half, half * n_var, pop_size * n_var)
-    bits = jax.random.bits(key_bits, (sum(sizes),), jnp.uint32)
+    if draws is None:
+        draws = _draws(state.key, pop_size, n_var, options)
+    key_sigma = jax.random.wrap_key_data(draws.sigma_key, impl=THREEFRY_UNROLLED)
+    sizes = _bit_sizes(pop_size, n_var)
+    bits = draws.bits
     bits_select, bits_mating, bits_cross, bits_mutate = jnp.split(
         bits, np.cumsum(sizes)[:-1].tolist()
     )
@@ -241,7 +277,7 @@ def _step(state, args, *, objective, constraints, options):
                 key_sigma, sigma_children, sigma_mates, tau=1.0 / np.sqrt(n_var)
             )
         children = gaussian_from_bits(
-            key_normal,
+            draws.noise,
             bits_mutate,
             children,
             sigma_children,
@@ -292,7 +328,7 @@ def _step(state, args, *, objective, constraints, options):
         rank=rank,
         crowding=crowding,
         sigma=sigma,
-        key=jax.random.key_data(key),
+        key=draws.next_key,
         generation=state.generation + 1,
         lower=state.lower,
         upper=state.upper,
@@ -303,7 +339,56 @@ def _step(state, args, *, objective, constraints, options):
     )
 
 
-_step_jit = jax.jit(_step, static_argnames=("objective", "constraints", "options"))
+# Generations per compiled call. Every generation, whoever drives it (`minimize` with or
+# without a callback, `init`, `step`, a resumed run), runs inside this one compiled scan: XLA
+# may fuse a step differently inside a loop than at top level, so this is what makes a run's
+# numbers independent of how it is driven. Padding steps beyond `n_active` are skipped.
+CHUNK = 16
+
+
+def _record(state):
+    return state.generation, state.hypervolume, state.n_fronts, state.spread
+
+
+@partial(jax.jit, static_argnames=("pop_size", "n_var", "options"))
+def _chunk_draws(key_data, *, pop_size, n_var, options) -> _Draws:
+    """The randomness of CHUNK generations, (CHUNK, ...) each, along the key chain they follow.
+
+    Drawn ahead of the generations, in a call of its own: drawn inside the step (or inside the
+    same compiled call, from which XLA sinks it back into the loop), the cheap integer hashing
+    was fused into every consumer and recomputed there, ~100 µs a generation at pop 100.
+    """
+    draws = []
+    for _ in range(CHUNK):
+        draws.append(_draws(key_data, pop_size, n_var, options))
+        key_data = draws[-1].next_key
+    return _Draws(*(jnp.stack(d) for d in zip(*draws)))
+
+
+@partial(jax.jit, static_argnames=("objective", "constraints", "options"))
+def _run_chunk(state, n_active, draws, args, *, objective, constraints, options):
+    """Run min(n_active, CHUNK) generations; returns (last state, every state stacked)."""
+
+    def body(state, xs):
+        i, draws = xs
+        state = lax.cond(
+            i < n_active,
+            lambda s: _step(s, args, draws, objective=objective, constraints=constraints,
+                            options=options),
+            lambda s: s,
+            state,
+        )
+        return state, state
+
+    return lax.scan(body, state, (jnp.arange(CHUNK), draws))
+
+
+def _advance(state, n_active, args, *, objective, constraints, options):
+    """`_run_chunk` with its draws: the one way every generation is run."""
+    pop_size, n_var = state.x.shape
+    draws = _chunk_draws(state.key, pop_size=pop_size, n_var=n_var, options=options)
+    return _run_chunk(state, n_active, draws, args, objective=objective,
+                      constraints=constraints, options=options)
 
 
 def init(
@@ -361,8 +446,12 @@ def step(
     """One generation: tournament, SBX, mutation, evaluation, (mu + lambda) survival.
 
     Compiled once per (objective, constraints, options, array shapes); pass the same function
-    objects to reuse the compiled step.
+    objects to reuse the compiled step. It runs the same compiled code as `minimize` (a chunk
+    of `CHUNK` generations with one active), so a loop of `step` calls gives exactly
+    `minimize`'s numbers, at 2-3x its time per generation; `minimize` with a callback is as
+    fast as without one.
     """
-    return _step_jit(
-        state, tuple(args), objective=objective, constraints=constraints, options=options
+    state, _ = _advance(
+        state, 1, tuple(args), objective=objective, constraints=constraints, options=options
     )
+    return state

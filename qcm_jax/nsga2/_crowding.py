@@ -6,6 +6,8 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from ._order import lexsort
+
 __all__ = ["crowding_distance"]
 
 
@@ -26,21 +28,25 @@ def crowding_distance(f: jax.Array, rank: jax.Array) -> jax.Array:
     """
     n, n_obj = f.shape
     f = jnp.where(jnp.isfinite(f), f, 0.0)
+    values = f.T  # (M, N): one row per objective, all sorted by one call
+    ranks = jnp.broadcast_to(rank, values.shape)
+    order = lexsort((values, ranks), axis=1)
+    v_sorted = jnp.take_along_axis(values, order, axis=1)
+    r_sorted = jnp.take_along_axis(ranks, order, axis=1)
+    positions = jnp.broadcast_to(jnp.arange(n), values.shape)
+    front_changes = r_sorted[:, 1:] != r_sorted[:, :-1]
+    edge = jnp.ones((n_obj, 1), bool)
+    is_first = jnp.concatenate([edge, front_changes], axis=1)
+    is_last = jnp.concatenate([front_changes, edge], axis=1)
+    # Sorted by (front, value): a front's extremes sit at its first and last positions.
+    first_position = lax.cummax(jnp.where(is_first, positions, 0), axis=1)
+    last_position = lax.cummin(jnp.where(is_last, positions, n - 1), axis=1, reverse=True)
+    span = (jnp.take_along_axis(v_sorted, last_position, axis=1)
+            - jnp.take_along_axis(v_sorted, first_position, axis=1))
+    gap = jnp.roll(v_sorted, -1, axis=1) - jnp.roll(v_sorted, 1, axis=1)
+    interior = jnp.where(span > 0, gap / jnp.where(span > 0, span, 1.0), 0.0)
+    contribution = jnp.where(is_first | is_last, jnp.inf, interior)
     distance = jnp.zeros(n, f.dtype)
-    positions = jnp.arange(n)
-    for m in range(n_obj):
-        values = f[:, m]
-        order = jnp.lexsort((values, rank))
-        v_sorted, r_sorted = values[order], rank[order]
-        front_changes = r_sorted[1:] != r_sorted[:-1]
-        is_first = jnp.concatenate([jnp.ones(1, bool), front_changes])
-        is_last = jnp.concatenate([front_changes, jnp.ones(1, bool)])
-        # Sorted by (front, value): a front's extremes sit at its first and last positions.
-        first_position = lax.cummax(jnp.where(is_first, positions, 0))
-        last_position = lax.cummin(jnp.where(is_last, positions, n - 1), reverse=True)
-        span = v_sorted[last_position] - v_sorted[first_position]
-        gap = jnp.roll(v_sorted, -1) - jnp.roll(v_sorted, 1)
-        interior = jnp.where(span > 0, gap / jnp.where(span > 0, span, 1.0), 0.0)
-        contribution = jnp.where(is_first | is_last, jnp.inf, interior)
-        distance = distance.at[order].add(contribution)
+    for m in range(n_obj):  # objective by objective, as the sum is defined
+        distance = distance.at[order[m]].add(contribution[m])
     return distance

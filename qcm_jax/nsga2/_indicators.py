@@ -5,6 +5,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from ._order import lexsort
+
 __all__ = ["hypervolume_2d", "spread"]
 
 
@@ -35,7 +37,7 @@ def hypervolume_2d(
     # wherever they sit in the order.
     f = jnp.where(keep[:, None], f, ref_point)
     if not presorted:
-        f = f[jnp.lexsort((f[:, 1], f[:, 0]))]
+        f = f[lexsort((f[:, 1], f[:, 0]))]
     f1, f2 = f[:, 0], f[:, 1]
     staircase = jax.lax.cummin(f2)
     previous = jnp.concatenate([ref_point[1:], staircase[:-1]])
@@ -63,7 +65,7 @@ def spread(f: jax.Array, mask: jax.Array, *, presorted: bool = False) -> jax.Arr
     mask = mask & jnp.all(jnp.isfinite(f), axis=1)
     count = jnp.sum(mask)
     if n_obj == 2:
-        order = jnp.arange(n) if presorted else jnp.lexsort((f[:, 1], f[:, 0]))
+        order = jnp.arange(n) if presorted else lexsort((f[:, 1], f[:, 0]))
         fs = f[order]
         in_front = mask[order]
         # Consecutive front members, skipping the rows in between that are not on the front.

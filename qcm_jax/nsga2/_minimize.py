@@ -1,10 +1,12 @@
-"""`minimize`: validated entry point that drives the compiled `step` from Python.
+"""`minimize`: validated entry point that runs the compiled generations.
 
-One jitted call per generation (not `lax.scan` over chunks) so that a callback can report
-progress, save checkpoints and stop early after any generation; the cost of that choice is
-measured in benchmarks/bench_nsga2.py (~0.1 ms per generation at pop 100, nothing measurable
-at pop 1000). The initial population is evaluated by that same compiled step, so the
-objective is compiled once per (objective, constraints, options, shapes).
+Generations run `CHUNK` (16) at a time in one compiled `lax.scan`; the initial population is
+evaluated by the first step. A callback is then called once per generation, with that
+generation's state, after each chunk (so a progress bar moves in steps of 16); it can save
+checkpoints and stop the run after any generation. One compiled function serves every way of
+driving a run, so results do not depend on the callback, the chunking or resuming, and the
+objective is compiled once per (objective, constraints, options, shapes). Python dispatch
+per generation was a third of a pop-100 ZDT generation; chunks remove it.
 """
 
 from __future__ import annotations
@@ -24,8 +26,10 @@ from ._algorithm import (
     Options,
     Result,
     State,
+    CHUNK,
     _blank_state,
-    _step_jit,
+    _record,
+    _advance,
 )
 
 __all__ = ["minimize", "state_to_arrays", "state_from_arrays", "final_front", "DEFAULT_MUTATION"]
@@ -248,25 +252,40 @@ def minimize(
     )
     args = tuple(args)
     statics = dict(objective=objective, constraints=constraints, options=options)
-    if state is None:
+    fresh = state is None
+    if fresh:
         key = jax.random.key_data(jax.random.key(seed))
-        blank = _blank_state(
+        state = _blank_state(
             key, jnp.asarray(lower_np, dtype), jnp.asarray(upper_np, dtype), ref_point,
             pop_size, n_obj, options.sigma_init,
-        )
-        state = _step_jit(blank, args, **statics)  # evaluates the initial population
-        start = 0
+        )  # generation -1: its step evaluates the initial population
+        start = -1
     else:
         start = _check_state(state, pop_size, lower_np.size, n_obj, n_generations, dtype)
 
-    records = []
-    for _ in range(start, n_generations):
-        state = _step_jit(state, args, **statics)
-        records.append((state.generation, state.hypervolume, state.n_fronts, state.spread))
-        if callback is not None and callback(int(state.generation), state):
-            break
-    if records:
-        generation, hv, n_fronts, spr = (np.asarray(jnp.stack(r)) for r in zip(*records))
+    steps = []
+    stopped = False
+    while start < n_generations and not stopped:
+        n_active = min(CHUNK, n_generations - start)
+        last, stacked = _advance(state, n_active, args, **statics)
+        state = last
+        if callback is None:
+            chunk_records = [np.asarray(r)[:n_active] for r in _record(stacked)]
+            steps.extend(zip(*chunk_records))
+        else:
+            host = State(*(np.asarray(a) for a in stacked))
+            for i in range(n_active):
+                state_i = State(*(a[i] for a in host))
+                steps.append(_record(state_i))
+                if int(state_i.generation) >= 1 and callback(int(state_i.generation), state_i):
+                    state = State(*(jnp.asarray(a) for a in state_i))
+                    stopped = True
+                    break
+        start += n_active
+    steps = [r for r in steps if int(r[0]) >= 1]  # generation 0: the initial population
+    records = [np.asarray(column) for column in zip(*steps)] if steps else None
+    if records is not None and len(records[0]):
+        generation, hv, n_fronts, spr = records
     else:
         generation = n_fronts = np.zeros(0, np.int32)
         hv = spr = np.zeros(0, dtype)

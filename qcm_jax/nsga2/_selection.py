@@ -6,6 +6,8 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from ._order import PACKED_MAX, argsort_bits, lexsort
+
 __all__ = ["binary_tournament", "duplicate_rows", "survivors"]
 
 
@@ -31,12 +33,11 @@ def binary_tournament(key: jax.Array, rank: jax.Array, crowding: jax.Array) -> j
 def tournament_from_bits(bits: jax.Array, rank: jax.Array, crowding: jax.Array) -> jax.Array:
     """`binary_tournament` on pre-drawn (2, N) uint32 bits: each row sorts into a permutation.
 
-    One sorting round (`jax.random.permutation` also uses one up to N ~ 1600); rows whose
-    32-bit keys collide (probability ~N**2 / 2**33) keep their index order, harmless here.
+    Ties between equal sort keys keep index order, harmless at the key widths used (see
+    `argsort_bits`).
     """
     n = rank.shape[0]
-    index = jnp.broadcast_to(jnp.arange(n, dtype=jnp.int32), (2, n))
-    _, permutations = lax.sort((bits, index), dimension=1, num_keys=1)
+    permutations = argsort_bits(bits)
     a, b = permutations.reshape(n, 2).T
     a_wins = (rank[a] < rank[b]) | ((rank[a] == rank[b]) & (crowding[a] >= crowding[b]))
     return jnp.where(a_wins, a, b).astype(jnp.int32)
@@ -61,14 +62,17 @@ def _row_hashes(x: jax.Array) -> tuple[jax.Array, jax.Array]:
 def duplicate_rows(x: jax.Array) -> jax.Array:
     """(N,) bool, True for every row equal to an earlier row of `x` (N, n_var).
 
-    Rows are sorted (stably) by two 32-bit hashes of their bits, so equal rows end up next to
-    each other with the first occurrence (lowest index: parents before offspring) first; a row
-    is a duplicate when it equals its predecessor in that order, so a hash collision can at
-    worst miss a duplicate, never invent one. O(N log N) instead of an n_var-key sort.
+    Rows are sorted (stably) by a hash of their bits, so equal rows end up next to each other
+    with the first occurrence (lowest index: parents before offspring) first; a row is a
+    duplicate when it equals its predecessor in that order, so a hash collision can at worst
+    miss a duplicate, never invent one. O(N log N) instead of an n_var-key sort.
     """
     n = x.shape[0]
     hash_1, hash_2 = _row_hashes(x)
-    _, _, order = lax.sort((hash_1, hash_2, jnp.arange(n)), num_keys=2, is_stable=True)
+    if n <= PACKED_MAX:
+        order = argsort_bits(hash_1)
+    else:
+        _, _, order = lax.sort((hash_1, hash_2, jnp.arange(n)), num_keys=2, is_stable=True)
     x_sorted = x[order]
     equal_prev = jnp.concatenate(
         [jnp.zeros(1, bool), jnp.all(x_sorted[1:] == x_sorted[:-1], axis=1)]
@@ -106,7 +110,7 @@ def survivors(
         (n_survive,) int32 indices, best first.
     """
     n = rank.shape[0]
-    order = jnp.lexsort((-crowding, rank))
+    order = lexsort((-crowding, rank))
     if pareto_fraction is None:
         return order[:n_survive].astype(jnp.int32)
     # Position of each sorted row within its own front.
@@ -132,5 +136,5 @@ def survivors(
     priority = jnp.where(
         chosen, 0, jnp.where(eligible_sorted, jnp.where(first_front, 2, 1), 3)
     )
-    final = jnp.argsort(priority, stable=True)
+    final = lexsort((priority,))
     return order[final[:n_survive]].astype(jnp.int32)

@@ -18,6 +18,8 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from ._order import lexsort
+
 __all__ = ["nondominated_rank", "constrained_rank"]
 
 
@@ -26,7 +28,7 @@ def _peel_two_objectives(
 ) -> tuple[jax.Array, jax.Array]:
     """Front index of each active row of a (N, 2) set; -1 for rows not ranked."""
     n = f.shape[0]
-    order = jnp.lexsort((f[:, 1], f[:, 0]))
+    order = lexsort((f[:, 1], f[:, 0]))
     f1, f2 = f[order, 0], f[order, 1]
     remaining = active[order]
     # Exact duplicates do not dominate each other: compare a point only with the points
@@ -178,7 +180,7 @@ def constrained_rank(
     base = n_fronts + jnp.any(unranked)
     # Dense rank of the violation among infeasible rows: equal violations share a front.
     v = jnp.where(infeasible, violation, jnp.inf)
-    order = jnp.argsort(v)
+    order = lexsort((v,))
     v_sorted = v[order]
     new_level = jnp.concatenate([jnp.ones(1, bool), v_sorted[1:] != v_sorted[:-1]])
     level_sorted = jnp.cumsum(new_level) - 1

@@ -18,23 +18,26 @@ __all__ = [
     "sbx_crossover",
     "polynomial_mutation",
     "gaussian_mutation",
+    "gaussian_noise",
     "one_fifth_rule",
     "self_adapted_sigma",
 ]
 
 
 def _power(base: jax.Array, exponent: float) -> jax.Array:
-    """base ** exponent, by repeated multiplication when the (static) exponent is an integer."""
+    """base ** exponent for base >= 0: repeated multiplication for a (static) integer exponent,
+    else exp(exponent * log(base)), which XLA:CPU vectorizes (its `pow` ran at about half the
+    speed; both are within 1.2e-7 relative of numpy's float64 power on SBX's values)."""
     if float(exponent).is_integer():
         return jax.lax.integer_pow(base, int(exponent))
-    return base**exponent
+    return jnp.exp(exponent * jnp.log(base))
 
 
 def _sbx_betaq(u: jax.Array, beta: jax.Array, eta: float) -> jax.Array:
     """Spread factor of the bounded SBX (Deb & Agrawal 1995; Deb's bounded variant)."""
     alpha = 2.0 - 1.0 / _power(beta, eta + 1.0)
     inner = jnp.where(u <= 1.0 / alpha, u * alpha, 1.0 / (2.0 - u * alpha))
-    return inner ** (1.0 / (eta + 1.0))
+    return _power(inner, 1.0 / (eta + 1.0))
 
 
 def uniform_from_bits(bits: jax.Array, dtype) -> jax.Array:
@@ -142,7 +145,7 @@ def polynomial_from_bits(bits, x, lower, upper, *, eta, prob_var):
     v = jnp.where(down, u, 1.0 - u)
     delta = jnp.where(down, x - lower, upper - x) / span
     val = 2.0 * v + (1.0 - 2.0 * v) * _power(1.0 - delta, eta + 1.0)
-    step = val ** (1.0 / (eta + 1.0)) - 1.0
+    step = _power(val, 1.0 / (eta + 1.0)) - 1.0
     mutated = jnp.clip(x + jnp.where(down, step, -step) * span, lower, upper)
     return jnp.where(mutate, mutated, x)
 
@@ -170,18 +173,28 @@ def gaussian_mutation(
     """
     key_mask, key_normal = jax.random.split(key)
     bits = jax.random.bits(key_mask, x.shape, jnp.uint32)
-    return gaussian_from_bits(key_normal, bits, x, sigma, lower, upper, prob_var=prob_var)
+    noise = gaussian_noise(key_normal, x.shape)
+    return gaussian_from_bits(noise, bits, x, sigma, lower, upper, prob_var=prob_var)
 
 
-def gaussian_from_bits(key_normal, bits, x, sigma, lower, upper, *, prob_var):
-    """`gaussian_mutation` with the mutation mask from pre-drawn (pop, n_var) uint32 bits."""
+def gaussian_noise(key: jax.Array, shape) -> jax.Array:
+    """evosax's Gaussian mutation of the origin with unit step: its N(0, 1) draw.
+
+    Drawn apart from the solutions so that NSGA-II can draw a whole chunk of generations'
+    noise ahead of its loop (see `_algorithm._run_chunk`); `x + std * noise` is then exactly
+    evosax's `mutation(key, x, std)`. In JAX's default float: evosax draws in it, so the
+    algorithm's random stream (not any simulation) changes with the global jax_enable_x64
+    flag; for a given flag it is bit-reproducible.
+    """
+    return evosax_gaussian_mutation(key, jnp.zeros(shape, jnp.result_type(float)), 1.0)
+
+
+def gaussian_from_bits(noise, bits, x, sigma, lower, upper, *, prob_var):
+    """`gaussian_mutation` from pre-drawn N(0, 1) noise and (pop, n_var) uint32 mask bits."""
     prob_var = _default_prob_var(x.shape[1], prob_var)
     mutate = uniform_from_bits(bits, x.dtype) < prob_var
     std = jnp.where(mutate, sigma[:, None] * (upper - lower), 0.0)
-    # evosax draws its normal in jax's *default* float, so the algorithm's random stream (not
-    # any simulation) changes with the global jax_enable_x64 flag; for a given flag it is
-    # bit-reproducible. The result is kept in the population's dtype.
-    mutated = evosax_gaussian_mutation(key_normal, x, std).astype(x.dtype)
+    mutated = (x + std * noise).astype(x.dtype)  # evosax: x + std * normal
     return jnp.clip(mutated, lower, upper)
 
 
@@ -219,4 +232,4 @@ def self_adapted_sigma(
     """
     base = jnp.sqrt(sigma_parent_1 * sigma_parent_2)
     sigma = base * jnp.exp(tau * jax.random.normal(key, base.shape, base.dtype))
-    return jnp.clip(sigma, sigma_min, sigma_max)
+    return jnp.clip(sigma, sigma_min, sigma_max).astype(base.dtype)
