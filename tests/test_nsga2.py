@@ -469,3 +469,57 @@ def test_state_of_another_shape_is_rejected():
         )
     with pytest.raises(ValueError, match="arrays"):
         nsga2.state_from_arrays({"x": np.zeros(3)})
+
+
+# ---------------------------------------------------------------------------------------------
+# Building blocks tuned for XLA:CPU: they must give exactly what they replace
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", [0, 1, 12345, 2**31 + 7])
+def test_unrolled_threefry_is_jax_threefry(seed):
+    from qcm_jax.nsga2._random import THREEFRY_UNROLLED
+
+    data = jax.random.key_data(jax.random.key(seed))
+    ref = jax.random.wrap_key_data(data)
+    ours = jax.random.wrap_key_data(data, impl=THREEFRY_UNROLLED)
+    same = np.testing.assert_array_equal
+    same(jax.random.bits(ours, (7, 13)), jax.random.bits(ref, (7, 13)))
+    same(jax.random.bits(ours, (5,), jnp.uint8), jax.random.bits(ref, (5,), jnp.uint8))
+    same(jax.random.key_data(jax.random.split(ours, 4)),
+         jax.random.key_data(jax.random.split(ref, 4)))
+    same(jax.random.key_data(jax.random.fold_in(ours, 17)),
+         jax.random.key_data(jax.random.fold_in(ref, 17)))
+    same(jax.random.normal(ours, (101,)), jax.random.normal(ref, (101,)))
+    same(jax.random.uniform(ours, (3, 5)), jax.random.uniform(ref, (3, 5)))
+    same(jax.random.permutation(ours, 50), jax.random.permutation(ref, 50))
+    same(jax.random.key_data(jax.random.key(seed, impl=THREEFRY_UNROLLED)), data)
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 200, 1500])
+def test_lexsort_equals_jnp_lexsort_with_ties_nan_and_signed_zeros(n):
+    from qcm_jax.nsga2._order import lexsort
+
+    rng = np.random.default_rng(n)
+    values = [-np.inf, -1.5, -0.0, 0.0, 0.25, 2.0, np.inf, np.nan]
+    a = rng.choice(values, size=n).astype(np.float32)
+    b = rng.integers(0, 4, size=n).astype(np.int32)
+    c = rng.normal(size=n).astype(np.float32)
+    c[::3] = c[0]
+    for keys in [(a,), (c, b), (a, c), (c, a, b)]:
+        np.testing.assert_array_equal(lexsort(keys), jnp.lexsort(keys))
+    rows = np.stack([a, c])
+    np.testing.assert_array_equal(lexsort((rows, np.stack([b, b])), axis=1),
+                                  jnp.lexsort((rows, np.stack([b, b])), axis=1))
+
+
+@pytest.mark.parametrize("n", [2, 100, 1024, 1025, 5000])
+def test_argsort_bits_is_a_stable_argsort_of_the_top_bits(n):
+    from qcm_jax.nsga2._order import PACKED_MAX, argsort_bits
+
+    keys = jax.random.bits(jax.random.key(n), (2, n), jnp.uint32)
+    keys = keys.at[:, ::5].set(keys[:, :1])  # ties
+    got = np.asarray(argsort_bits(keys))
+    shift = max(1, (n - 1).bit_length()) if n <= PACKED_MAX else 0
+    for row, order in zip(np.asarray(keys), got):
+        np.testing.assert_array_equal(order, np.argsort(row >> shift, kind="stable"))
