@@ -185,34 +185,87 @@ def machine_info() -> dict:
     }
 
 
-def cpu_peak(info: dict) -> dict:
-    """FP32 FMA peak, GFLOP/s = cores × clock (GHz) × lanes × FMA units × 2.
+def cpu_peak(info: dict, measured: dict | None = None) -> dict:
+    """FP32 FMA peak, GFLOP/s = cores × clock (GHz) × lanes × FMA units × 2, and as measured.
 
-    The number of FMA units per core is not visible from inside a VM: we assume 2 for
-    AVX-512 server parts (Xeon Gold/Platinum) and 1 otherwise, and report both.
-    The clock is lscpu's max MHz when given, else /proc/cpuinfo's ``cpu MHz``.
+    The number of FMA units per core is not visible from inside a VM: the formula assumes 2
+    for AVX-512 server parts (Xeon Gold/Platinum) and 1 otherwise, and reports both. The clock
+    is lscpu's max MHz when given, else /proc/cpuinfo's ``cpu MHz`` (the nominal clock; turbo
+    is invisible too). With ``measured`` (from :func:`measure_fma_peak`), "% of peak" is taken
+    against the measured FMA throughput of all cores at once, the honest basis.
     """
     mhz = info.get("cpu_max_mhz") or info.get("cpu_mhz") or float("nan")
     base = info["cores"] * mhz / 1000.0 * info["fp32_lanes"] * 2.0
     units = 2 if info["simd"] == "avx512f" else 1
-    return {
+    peak = {
         "clock_mhz_used": mhz,
         "fma_units_assumed": units,
         "peak_gflops_1_fma_unit": base,
         "peak_gflops_2_fma_units": 2.0 * base,
+        "peak_gflops_formula": base * units,
         "peak_gflops": base * units,
+        "basis": "formula",
         "formula": "cores × GHz × fp32 lanes × FMA units × 2",
+    }
+    if measured and measured.get("gflops_all_cores"):
+        peak.update(peak_gflops=measured["gflops_all_cores"], basis="measured", measured=measured)
+    return peak
+
+
+def measure_fma_peak(info: dict, iterations: int = 200_000_000) -> dict | None:
+    """FP32 FMA throughput of this machine, measured: `fma_probe.c` on every core at once.
+
+    Needs a C compiler (``cc``); returns None without one. One copy per core runs 12
+    independent chains of vector FMAs from registers (the widest vectors the CPU has); their
+    GFLOP/s are summed. Also returns what they imply: FMAs per cycle at the nominal clock.
+    """
+    import shutil
+    import tempfile
+
+    compiler = shutil.which("cc") or shutil.which("gcc")
+    if compiler is None or info["simd"] not in ("avx512f", "avx2"):
+        return None
+    flags = ["-mavx512f"] if info["simd"] == "avx512f" else ["-DWIDTH=256", "-mavx2", "-mfma"]
+    source = Path(__file__).with_name("fma_probe.c")
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = Path(tmp) / "fma_probe"
+        build = subprocess.run([compiler, "-O2", *flags, str(source), "-o", str(exe)],
+                               capture_output=True, text=True)
+        if build.returncode != 0:
+            return None
+        procs = [subprocess.Popen([str(exe), str(iterations)], stdout=subprocess.PIPE, text=True)
+                 for _ in range(info["cores"])]
+        per_core = [float(p.communicate()[0].split()[0]) for p in procs]
+    total = sum(per_core)
+    mhz = info.get("cpu_max_mhz") or info.get("cpu_mhz")
+    per_cycle = (total / info["cores"] * 1e3 / mhz / (info["fp32_lanes"] * 2.0)) if mhz else None
+    return {
+        "gflops_all_cores": total,
+        "gflops_per_core": per_core,
+        "vector_fmas_per_nominal_cycle_per_core": per_cycle,
+        "probe": "benchmarks/fma_probe.c, " + " ".join(["cc", "-O2", *flags]),
+        "load_average": load_average(),
     }
 
 
 def describe_peak(info: dict, peak: dict) -> str:
-    return (
+    text = (
         f"CPU: {info['cpu_model']}, {info['cores']} cores @ {peak['clock_mhz_used']:.0f} MHz, "
         f"{info['simd']} ({info['fp32_lanes']} fp32 lanes).\n"
         f"FP32 peak = cores × GHz × lanes × FMA units × 2: "
         f"{peak['peak_gflops_1_fma_unit']:.1f} GFLOP/s with 1 FMA unit, "
         f"{peak['peak_gflops_2_fma_units']:.1f} with 2; assuming "
-        f"{peak['fma_units_assumed']} → {peak['peak_gflops']:.1f} GFLOP/s.\n"
+        f"{peak['fma_units_assumed']} → {peak['peak_gflops_formula']:.1f} GFLOP/s.\n"
+    )
+    if peak["basis"] == "measured":
+        m = peak["measured"]
+        text += (
+            f"Measured ({m['probe']}, every core at once): {m['gflops_all_cores']:.1f} GFLOP/s "
+            f"({', '.join(f'{g:.1f}' for g in m['gflops_per_core'])} per core; "
+            f"{m['vector_fmas_per_nominal_cycle_per_core']:.2f} vector FMAs per nominal cycle: "
+            f"2 FMA units at a turbo clock). % of peak below is against this.\n"
+        )
+    return text + (
         f"Kernel work: {FLOPS_PER_SIM_STEP} flops per simulation-step "
         f"({', '.join(f'{k} {v}' for k, v in FLOP_BREAKDOWN.items())}; FMA = 2)."
     )

@@ -242,7 +242,7 @@ def main(argv=None) -> dict:
     sc = Scenario()
     sc = sc._replace(road=sc.road._replace(length=length))
     info = C.machine_info()
-    peak = C.cpu_peak(info)
+    peak = C.cpu_peak(info, None if quick else C.measure_fma_peak(info))
     print(C.describe_peak(info, peak))
     print(f"jax {jax.__version__}; float32; FOH", flush=True)
     res = {

@@ -426,7 +426,7 @@ def main(argv=None) -> dict:
     if args.max_batch:
         batches = [n for n in batches if n <= args.max_batch] or [min(batches)]
     info = C.machine_info()
-    peak = C.cpu_peak(info)
+    peak = C.cpu_peak(info, None if quick else C.measure_fma_peak(info))
     print(C.describe_peak(info, peak))
     print(f"Scenario: L = {length:g} m, v = {sc.speed:g} m/s, dt = {sc.dt:g} s, "
           f"{n_steps(sc):,} steps, {sc.hold.upper()}; float32; jax {jax.__version__}; "

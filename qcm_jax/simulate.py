@@ -65,6 +65,10 @@ METHODS = ("time", "spectral")
 # in a core's L2 cache, large enough to hide the per-step overhead (measured: ~2k–4k best).
 MAX_BATCH_PER_DEVICE = 4096
 LANES = 16  # AVX-512 holds 16 float32: chunks keep whole vectors of designs
+# Per-executable XLA options of the kernel (not global flags: nothing else in the process
+# changes). 512-bit vectors on AVX-512 CPUs: +15-18 % simulations/s on the paper's workload and
+# bit-identical results (measured, benchmarks/README.md); ignored on other backends.
+KERNEL_COMPILER_OPTIONS = {"xla_cpu_prefer_vector_width": 512}
 
 
 class Scenario(NamedTuple):
@@ -235,7 +239,8 @@ def _advance(coef: _Coefficients, xi, u):
     return new
 
 
-@partial(jax.jit, static_argnames=("scenario", "n_settle", "dtype", "unroll"))
+@partial(jax.jit, static_argnames=("scenario", "n_settle", "dtype", "unroll"),
+         compiler_options=KERNEL_COMPILER_OPTIONS)
 def _run_batch(k_s, b_s, roads, *, scenario, n_settle, dtype, unroll):
     """Metrics for ``roads (n_roads, T)`` × designs ``(n_designs,)``; fields ``(R, D)``."""
     return batch_metrics(scenario, k_s, b_s, roads, n_settle=n_settle, dtype=dtype,
@@ -415,7 +420,7 @@ def _sharded_runner(scenario, n_settle, dtype, unroll, mesh):
     mapped = jax.shard_map(run, mesh=mesh, in_specs=(designs, designs, PartitionSpec()),
                            out_specs=Metrics(*([out] * len(Metrics._fields))),
                            check_vma=False)
-    return jax.jit(mapped)
+    return jax.jit(mapped, compiler_options=KERNEL_COMPILER_OPTIONS)
 
 
 def _next_pow2(n: int) -> int:
