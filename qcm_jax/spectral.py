@@ -11,7 +11,8 @@ depend on its seed at all. What the time-domain simulation adds is the start fro
 transient) and the sampling; with the transient discarded on a long road both agree (tested).
 
 It is both an independent check on the time-domain kernel and a fast path for optimization:
-its cost is n_designs × N complex rational evaluations, with no time loop.
+its cost is n_designs × N real rational evaluations (|H|², no complex division), with no time
+loop.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from qcm_jax import road as road_lib
-from qcm_jax.vehicle import transfer_functions
+from qcm_jax.vehicle import power_gains
 from qcm_jax.weighting import wk_response
 
 __all__ = ["harmonic_frequencies_hz", "spectral_rms", "spectral_metrics"]
@@ -52,16 +53,17 @@ def spectral_rms(k_s, b_s, freqs_hz, amplitudes, *, vehicle, weighted: bool = Fa
     Returns:
         ``(acc_rms, fdyn_rms, travel_rms)``, each ``(n_designs,)``, in m/s², N, m.
     """
-    s = (2j * math.pi) * freqs_hz.astype(k_s.dtype)
-    h_acc, h_fdyn, h_travel = transfer_functions(vehicle, k_s[:, None], b_s[:, None], s)
+    omega = (2.0 * math.pi) * freqs_hz.astype(k_s.dtype)
+    g_acc, g_fdyn, g_travel = power_gains(vehicle, k_s[:, None], b_s[:, None], omega)
     if weighted:
-        h_acc = h_acc * wk_response(freqs_hz.astype(k_s.dtype))
+        w = wk_response(freqs_hz.astype(k_s.dtype))
+        g_acc = g_acc * (w.real**2 + w.imag**2)
     power = 0.5 * amplitudes * amplitudes
 
-    def rms(h):
-        return jnp.sqrt(jnp.sum((h.real**2 + h.imag**2) * power, axis=-1))
+    def rms(gain):
+        return jnp.sqrt(jnp.sum(gain * power, axis=-1))
 
-    return rms(h_acc), rms(h_fdyn), rms(h_travel)
+    return rms(g_acc), rms(g_fdyn), rms(g_travel)
 
 
 def spectral_metrics(scenario, k_s, b_s, seeds, *, dtype=jnp.float32, max_batch=None):
@@ -69,20 +71,23 @@ def spectral_metrics(scenario, k_s, b_s, seeds, *, dtype=jnp.float32, max_batch=
 
     The values repeat along the seed axis (the steady state does not depend on the phases);
     ``fdyn_max`` and ``liftoff_fraction`` are NaN: they need the phases and a time history.
-    Fields are numpy arrays, as from the time-domain method.
+    Fields are numpy arrays, as from the time-domain method. It runs on one device: at
+    ~1,000 designs a call, splitting them over two CPU devices measured no faster.
     """
     from qcm_jax.simulate import STATUS_NONFINITE, STATUS_OK, Metrics
 
     freqs, amps = harmonic_frequencies_hz(scenario)
     f = jnp.asarray(freqs, dtype)
     a = jnp.asarray(amps, dtype)
-    chunk = 1 << 16 if max_batch is None else max(1, int(max_batch))
+    weighted = scenario.comfort == "weighted"
+    # ~1,000 designs × harmonics per call: intermediates stay in cache (measured fastest).
+    chunk = 1024 if max_batch is None else max(1, int(max_batch))
     parts = []
     for d0 in range(0, len(k_s), chunk):
         parts.append(
             spectral_rms(
                 jnp.asarray(k_s[d0 : d0 + chunk], dtype), jnp.asarray(b_s[d0 : d0 + chunk], dtype),
-                f, a, vehicle=scenario.vehicle, weighted=scenario.comfort == "weighted",
+                f, a, vehicle=scenario.vehicle, weighted=weighted,
             )
         )
     acc, fdyn, travel = (jnp.concatenate(p) for p in zip(*parts))

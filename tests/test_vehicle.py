@@ -8,6 +8,7 @@ from qcm_jax.vehicle import (
     mode_frequencies_hz,
     state_space,
     stiffness_damping,
+    power_gains,
     transfer_functions,
     validate_design,
     validate_vehicle,
@@ -58,6 +59,17 @@ def test_transfer_functions_equal_resolvent():
         ref = (C @ H + D)[..., 0]
         got = np.stack(transfer_functions(PAPER_VEHICLE, k_s, b_s, s), -1)
         np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-12)
+
+
+def test_power_gains_are_squared_magnitudes_of_the_resolvent():
+    k_s = np.array([0.0, 5_000.0, 40_000.0, 300_000.0])
+    b_s = np.array([0.0, 300.0, 4_000.0, 100.0])
+    A, B, C, D = state_space(PAPER_VEHICLE, k_s, b_s, xp=np)
+    for f in (0.05, 1.0, 11.3, 120.0):
+        H = np.linalg.solve(2j * np.pi * f * np.eye(4) - A, B)
+        ref = np.abs((C @ H + D)[..., 0]) ** 2
+        got = np.stack(power_gains(PAPER_VEHICLE, k_s, b_s, 2 * np.pi * f), -1)
+        np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-14)
 
 
 def test_modes_are_eigenvalues_of_undamped_system():
