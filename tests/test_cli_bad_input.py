@@ -172,10 +172,8 @@ SPECIFIC = {
         "out-not-empty": ["--out", "full"],
         "out-under-a-file": ["--out", "plain.txt/paper"],
     },
-    # config prints settings: it checks each value, not cross-field bounds such as fn_min < fn_max
-    "config": {**DESIGN_CASES, **VEHICLE_CASES,
-               **{k: v for k, v in OPTIMIZE_CASES.items() if "-above-" not in k
-                  and "-equals-" not in k}},
+    # config prints settings, after the same checks (cross-field ones too) as the others make
+    "config": {**DESIGN_CASES, **VEHICLE_CASES, **OPTIMIZE_CASES},
 }
 
 CASES = []

@@ -435,6 +435,12 @@ def _cmd_config(args) -> int:
     from qcm_jax import config, scenario
 
     settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN, _OPTIMIZE])
+    # The checks across fields (fn_min < fn_max, dt against the wheel hop, ...) that every
+    # other command makes, so that what config prints is something they would accept.
+    from qcm_jax.optimize import validate_problem
+    from qcm_jax.study import problem_from_settings
+
+    validate_problem(problem_from_settings(settings))
     sys.stdout.write(config.format_scenario(settings, scenario.SCHEMA,
                                             header="effective settings (qcm-jax config)"))
     return 0
