@@ -351,7 +351,9 @@ def simulate(
         dtype: float32 (default) or float64 (needs ``jax_enable_x64``).
         max_batch: most simulations run in one compiled call (default 4,096 per device);
             larger grids are chunked (a result never depends on the chunking).
-        unroll: ``lax.scan`` unroll factor (performance only).
+        unroll: ``lax.scan`` unroll factor. Measured slower than 1 (the default) at 2 and 4 on
+            XLA:CPU, and 4 changed float32 results in the last bits (XLA fuses the unrolled
+            steps differently): results are reproducible for a given value, not across values.
         validate: check the inputs (``ValueError`` naming the parameter) before tracing.
         on_chunk: optional ``callback(n_simulations_done_in_chunk)`` (progress bars).
         devices: devices to split the design axis over; default every device JAX has (all
