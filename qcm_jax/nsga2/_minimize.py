@@ -217,7 +217,9 @@ def minimize(
         ref_point: (n_obj,) hypervolume reference point for `history`, fixed over the run;
             None: nadir of the initial population plus 10 % of its nadir - ideal range.
             Ignored when resuming (the state keeps its own).
-        callback: `callback(generation, state)` after every generation; return True to stop.
+        callback: `callback(generation, state)` for every generation (state fields as numpy
+            arrays), called after each compiled chunk of 16; return True to stop there: the
+            result is that generation's, exactly as if n_generations had been it.
         state: a state from an earlier run (e.g. `state_from_arrays(np.load(path))`): continue
             from its generation; with the same objective, args and options the result equals
             the uninterrupted run's exactly (seed and ref_point then come from the state).
