@@ -230,12 +230,10 @@ def _draws(key_data, pop_size, n_var, options) -> _Draws:
     return _Draws(data(key), data(key_sigma), bits, noise)
 
 
-def _step(state, args, draws=None, *, objective, constraints, options):
-    """One generation; `draws` is its randomness when drawn ahead (see `_run_chunk`)."""
+def _step(state, args, draws: _Draws, *, objective, constraints, options):
+    """One generation, with its randomness `draws` drawn ahead (see `_chunk_draws`)."""
     pop_size, n_var = state.x.shape
     half = pop_size // 2
-    if draws is None:
-        draws = _draws(state.key, pop_size, n_var, options)
     key_sigma = jax.random.wrap_key_data(draws.sigma_key, impl=THREEFRY_UNROLLED)
     sizes = _bit_sizes(pop_size, n_var)
     bits = draws.bits
