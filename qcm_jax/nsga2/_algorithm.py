@@ -216,25 +216,27 @@ def _bit_sizes(pop_size, n_var):
     return (2 * pop_size, half, half * n_var, pop_size * n_var)
 
 
-def _draws(key_data, pop_size, n_var, options) -> _Draws:
+def _wrap(key_data):
     # Same stream as jax's default threefry, unrolled so that it fuses (see _random.py).
-    key = jax.random.wrap_key_data(key_data, impl=THREEFRY_UNROLLED)
-    key, key_bits, key_normal, key_sigma = jax.random.split(key, 4)
+    return jax.random.wrap_key_data(key_data, impl=THREEFRY_UNROLLED)
+
+
+def _draws(keys, pop_size, n_var, options) -> _Draws:
+    """A generation's randomness from its (next, bits, normal, sigma) raw keys, (4, 2)."""
     # All uniform words of a generation in one draw.
-    bits = jax.random.bits(key_bits, (sum(_bit_sizes(pop_size, n_var)),), jnp.uint32)
+    bits = jax.random.bits(_wrap(keys[1]), (sum(_bit_sizes(pop_size, n_var)),), jnp.uint32)
     if options.mutation == "polynomial":
         noise = jnp.zeros((0,), jnp.float32)
     else:
-        noise = gaussian_noise(key_normal, (pop_size, n_var))
-    data = jax.random.key_data
-    return _Draws(data(key), data(key_sigma), bits, noise)
+        noise = gaussian_noise(_wrap(keys[2]), (pop_size, n_var))
+    return _Draws(keys[0], keys[3], bits, noise)
 
 
 def _step(state, args, draws: _Draws, *, objective, constraints, options):
     """One generation, with its randomness `draws` drawn ahead (see `_chunk_draws`)."""
     pop_size, n_var = state.x.shape
     half = pop_size // 2
-    key_sigma = jax.random.wrap_key_data(draws.sigma_key, impl=THREEFRY_UNROLLED)
+    key_sigma = _wrap(draws.sigma_key)
     sizes = _bit_sizes(pop_size, n_var)
     bits = draws.bits
     bits_select, bits_mating, bits_cross, bits_mutate = jnp.split(
@@ -356,11 +358,15 @@ def _chunk_draws(key_data, *, pop_size, n_var, options) -> _Draws:
     same compiled call, from which XLA sinks it back into the loop), the cheap integer hashing
     was fused into every consumer and recomputed there, ~100 µs a generation at pop 100.
     """
-    draws = []
-    for _ in range(CHUNK):
-        draws.append(_draws(key_data, pop_size, n_var, options))
-        key_data = draws[-1].next_key
-    return _Draws(*(jnp.stack(d) for d in zip(*draws)))
+
+    def split(key_data, _):  # the key chain: cheap and sequential
+        keys = jax.random.key_data(jax.random.split(_wrap(key_data), 4))
+        return keys[0], keys
+
+    _, keys = lax.scan(split, key_data, None, length=CHUNK)  # (CHUNK, 4, 2)
+    # The draws themselves, batched: one small program (unrolled 16 times, it took ~5 s to
+    # compile).
+    return jax.vmap(lambda k: _draws(k, pop_size, n_var, options))(keys)
 
 
 @partial(jax.jit, static_argnames=("objective", "constraints", "options"))
