@@ -9,6 +9,7 @@ agreement with qcm_jax is, since a benchmark of the wrong workload is worthless.
 import importlib.util
 import json
 import math
+import shutil
 import sys
 from pathlib import Path
 
@@ -54,6 +55,29 @@ def test_peak_is_the_product_of_its_factors(common):
     assert peak["peak_gflops"] == pytest.approx(2 * 2.5 * 16 * 2 * 2)  # 2 units for AVX-512
     info.update(simd="avx2", fp32_lanes=8, cpu_max_mhz=3000.0)
     assert common.cpu_peak(info)["peak_gflops"] == pytest.approx(2 * 3.0 * 8 * 2)
+
+
+def test_a_measured_peak_is_the_basis_when_given(common):
+    info = {"cores": 2, "cpu_mhz": 2600.0, "cpu_max_mhz": None, "simd": "avx512f",
+            "fp32_lanes": 16, "cpu_model": "test CPU"}
+    measured = {"gflops_all_cores": 400.0, "gflops_per_core": [200.0, 200.0],
+                "vector_fmas_per_nominal_cycle_per_core": 2.4, "probe": "p"}
+    peak = common.cpu_peak(info, measured)
+    assert peak["basis"] == "measured" and peak["peak_gflops"] == 400.0
+    assert peak["peak_gflops_formula"] == pytest.approx(332.8)
+    assert "Measured" in common.describe_peak(info, peak)
+    assert common.cpu_peak(info, None)["basis"] == "formula"
+    assert common.measure_fma_peak(dict(info, simd="sse")) is None  # no probe for that ISA
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+def test_the_fma_probe_measures_something_plausible(common):
+    info = {"cores": 1, "cpu_mhz": 2600.0, "cpu_max_mhz": None, "fp32_lanes": 16,
+            "simd": "avx512f" if "avx512f" in open("/proc/cpuinfo").read() else "avx2"}
+    if info["simd"] == "avx2":
+        info["fp32_lanes"] = 8
+    measured = common.measure_fma_peak(info, iterations=2_000_000)
+    assert measured is not None and 1.0 < measured["gflops_all_cores"] < 2000.0
 
 
 def test_flop_count_is_the_documented_64(common):
