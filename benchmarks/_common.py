@@ -235,7 +235,10 @@ def measure_fma_peak(info: dict, iterations: int = 200_000_000) -> dict | None:
             return None
         procs = [subprocess.Popen([str(exe), str(iterations)], stdout=subprocess.PIPE, text=True)
                  for _ in range(info["cores"])]
-        per_core = [float(p.communicate()[0].split()[0]) for p in procs]
+        outputs = [(p.communicate()[0], p.returncode) for p in procs]
+        if any(code != 0 or not out.split() for out, code in outputs):
+            return None  # e.g. an instruction set the CPU does not have
+        per_core = [float(out.split()[0]) for out, _ in outputs]
     total = sum(per_core)
     mhz = info.get("cpu_max_mhz") or info.get("cpu_mhz")
     per_cycle = (total / info["cores"] * 1e3 / mhz / (info["fp32_lanes"] * 2.0)) if mhz else None

@@ -72,10 +72,10 @@ def test_a_measured_peak_is_the_basis_when_given(common):
 
 @pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
 def test_the_fma_probe_measures_something_plausible(common):
-    info = {"cores": 1, "cpu_mhz": 2600.0, "cpu_max_mhz": None, "fp32_lanes": 16,
-            "simd": "avx512f" if "avx512f" in open("/proc/cpuinfo").read() else "avx2"}
-    if info["simd"] == "avx2":
-        info["fp32_lanes"] = 8
+    info = common.machine_info()
+    if info["simd"] not in ("avx512f", "avx2"):
+        pytest.skip("no AVX2 or AVX-512")
+    info["cores"] = 1
     measured = common.measure_fma_peak(info, iterations=2_000_000)
     assert measured is not None and 1.0 < measured["gflops_all_cores"] < 2000.0
 
