@@ -72,12 +72,12 @@ def test_a_measured_peak_is_the_basis_when_given(common):
 
 @pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
 def test_the_fma_probe_measures_something_plausible(common):
-    info = common.machine_info()
-    if info["simd"] not in ("avx512f", "avx2"):
-        pytest.skip("no AVX2 or AVX-512")
-    info["cores"] = 1
+    info = dict(common.machine_info(), cores=1)
     measured = common.measure_fma_peak(info, iterations=2_000_000)
-    assert measured is not None and 1.0 < measured["gflops_all_cores"] < 2000.0
+    if info["simd"] not in ("avx512f", "avx2"):
+        assert measured is None  # no probe for this instruction set
+    else:
+        assert measured is not None and 1.0 < measured["gflops_all_cores"] < 2000.0
 
 
 def test_flop_count_is_the_documented_64(common):

@@ -8,8 +8,8 @@ is a pure function of it, compiled once per (objective, constraints, options, sh
 from __future__ import annotations
 
 import dataclasses
-from functools import partial
 from collections.abc import Callable
+from functools import partial
 from typing import Any, NamedTuple
 
 import jax
@@ -17,10 +17,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ._order import lexsort
-
 from ._crowding import crowding_distance
 from ._indicators import hypervolume_2d, spread
+from ._order import lexsort
 from ._random import THREEFRY_UNROLLED
 from ._selection import duplicate_rows, survivors, tournament_from_bits
 from ._sorting import constrained_rank

@@ -20,16 +20,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._algorithm import (
+    CHUNK,
     DEFAULT_MUTATION,
     MUTATIONS,
     History,
     Options,
     Result,
     State,
-    CHUNK,
+    _advance,
     _blank_state,
     _record,
-    _advance,
 )
 
 __all__ = ["minimize", "state_to_arrays", "state_from_arrays", "final_front", "DEFAULT_MUTATION"]
@@ -285,9 +285,8 @@ def minimize(
                     break
         start += n_active
     steps = [r for r in steps if int(r[0]) >= 1]  # generation 0: the initial population
-    records = [np.asarray(column) for column in zip(*steps)] if steps else None
-    if records is not None and len(records[0]):
-        generation, hv, n_fronts, spr = records
+    if steps:
+        generation, hv, n_fronts, spr = (np.asarray(column) for column in zip(*steps))
     else:
         generation = n_fronts = np.zeros(0, np.int32)
         hv = spr = np.zeros(0, dtype)

@@ -78,9 +78,7 @@ def _fold_in(key, data):
 
 
 def _random_bits(key, bit_width, shape):
-    # The barrier makes XLA compute the words once: left fusible, the 20 rounds were copied
-    # into every consumer (three at pop 100, ~100 µs a generation).
-    b1, b2 = lax.optimization_barrier(threefry2x32(key[0], key[1], *_counters(tuple(shape))))
+    b1, b2 = threefry2x32(key[0], key[1], *_counters(tuple(shape)))
     if bit_width == 64:
         return (b1.astype(np.uint64) << np.uint64(32)) | b2.astype(np.uint64)
     bits = b1 ^ b2

@@ -43,20 +43,20 @@ def tournament_from_bits(bits: jax.Array, rank: jax.Array, crowding: jax.Array) 
     return jnp.where(a_wins, a, b).astype(jnp.int32)
 
 
-def _row_hashes(x: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Two 32-bit hashes of each row's bit pattern; integer sums are exact in any order."""
+def _row_hashes(x: jax.Array, count: int = 2) -> list[jax.Array]:
+    """`count` (1 or 2) 32-bit hashes of each row's bit pattern; integer sums are exact."""
     bits = lax.bitcast_convert_type(x, jnp.uint32 if x.dtype.itemsize == 4 else jnp.uint64)
     if bits.dtype == jnp.uint64:
         bits = (bits ^ (bits >> 32)).astype(jnp.uint32)
     n_var = x.shape[1]
     column = jnp.arange(n_var, dtype=jnp.uint32)
     hashes = []
-    for salt in (jnp.uint32(0x9E3779B9), jnp.uint32(0x85EBCA6B)):
+    for salt in (jnp.uint32(0x9E3779B9), jnp.uint32(0x85EBCA6B))[:count]:
         h = bits ^ (column * salt)
         h = (h ^ (h >> 16)) * jnp.uint32(0x7FEB352D)
         h = (h ^ (h >> 15)) * jnp.uint32(0x846CA68B)
         hashes.append(jnp.sum(h ^ (h >> 16), axis=1, dtype=jnp.uint32))
-    return hashes[0], hashes[1]
+    return hashes
 
 
 def duplicate_rows(x: jax.Array) -> jax.Array:
@@ -68,10 +68,10 @@ def duplicate_rows(x: jax.Array) -> jax.Array:
     miss a duplicate, never invent one. O(N log N) instead of an n_var-key sort.
     """
     n = x.shape[0]
-    hash_1, hash_2 = _row_hashes(x)
     if n <= PACKED_MAX:
-        order = argsort_bits(hash_1)
+        order = argsort_bits(_row_hashes(x, 1)[0])
     else:
+        hash_1, hash_2 = _row_hashes(x)
         _, _, order = lax.sort((hash_1, hash_2, jnp.arange(n)), num_keys=2, is_stable=True)
     x_sorted = x[order]
     equal_prev = jnp.concatenate(

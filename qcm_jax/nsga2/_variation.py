@@ -181,7 +181,7 @@ def gaussian_noise(key: jax.Array, shape) -> jax.Array:
     """evosax's Gaussian mutation of the origin with unit step: its N(0, 1) draw.
 
     Drawn apart from the solutions so that NSGA-II can draw a whole chunk of generations'
-    noise ahead of its loop (see `_algorithm._run_chunk`); `x + std * noise` is then exactly
+    noise ahead of its loop (see `_algorithm._chunk_draws`); `x + std * noise` is then exactly
     evosax's `mutation(key, x, std)`. In JAX's default float: evosax draws in it, so the
     algorithm's random stream (not any simulation) changes with the global jax_enable_x64
     flag; for a given flag it is bit-reproducible.
