@@ -28,7 +28,7 @@ import numpy as np
 from jax import lax
 from jax.sharding import PartitionSpec
 
-from qcm_jax import distributed
+from qcm_jax import distributed, native
 from qcm_jax import road as road_lib
 from qcm_jax import weighting
 from qcm_jax.discretize import HOLDS, discretize
@@ -239,23 +239,27 @@ def _advance(coef: _Coefficients, xi, u):
     return new
 
 
-@partial(jax.jit, static_argnames=("scenario", "n_settle", "dtype", "unroll"),
+@partial(jax.jit, static_argnames=("scenario", "n_settle", "dtype", "unroll", "kernel"),
          compiler_options=KERNEL_COMPILER_OPTIONS)
-def _run_batch(k_s, b_s, roads, *, scenario, n_settle, dtype, unroll):
+def _run_batch(k_s, b_s, roads, *, scenario, n_settle, dtype, unroll, kernel="scan"):
     """Metrics for ``roads (n_roads, T)`` × designs ``(n_designs,)``; fields ``(R, D)``."""
     return batch_metrics(scenario, k_s, b_s, roads, n_settle=n_settle, dtype=dtype,
-                         unroll=unroll)
+                         unroll=unroll, kernel=kernel)
 
 
 def batch_metrics(scenario: Scenario, k_s, b_s, roads, *, n_settle: int = 0,
-                  dtype=np.float32, unroll: int = 1) -> Metrics:
+                  dtype=np.float32, unroll: int = 1, kernel: str | None = None) -> Metrics:
     """The kernel as a pure, traceable function (the optimizer calls it inside its own jit).
 
     Args:
         scenario: static settings.
-        k_s, b_s: ``(n_designs,)`` traced arrays, N/m and N·s/m (differentiable).
+        k_s, b_s: ``(n_designs,)`` traced arrays, N/m and N·s/m (differentiable with either
+            kernel: the native one takes its derivatives from the ``lax.scan`` one).
         roads: ``(n_roads, T_in)`` input sequences from :func:`drive`.
         n_settle: leading samples that advance the state but are not measured.
+        unroll: ``lax.scan`` unroll factor (scan kernel only).
+        kernel: ``"native"``, ``"scan"``, ``"auto"`` or None (``$QCM_JAX_KERNEL``, default auto);
+            see :mod:`qcm_jax.native`. Both give bit-identical results on CPU.
 
     Returns:
         :class:`Metrics` with fields ``(n_roads, n_designs)``.
@@ -263,11 +267,25 @@ def batch_metrics(scenario: Scenario, k_s, b_s, roads, *, n_settle: int = 0,
     dtype = np.dtype(dtype)
     coef = _coefficients(scenario, k_s, b_s, dtype)
     roads = roads.astype(dtype)
-    n_roads, n_t = roads.shape
-    shape = (n_roads, k_s.shape[0])
+    f_static = scenario.vehicle.static_load
+    if native.resolve(kernel) == "native":
+        sums, fmax, lift = _native_statistics(coef, roads, n_settle, f_static)
+    else:
+        sums, fmax, lift = _scan_statistics(coef, roads, n_settle, f_static, unroll)
+    count = roads.shape[1] - n_settle
+    acc, fdyn, travel = (jnp.sqrt(s / count) for s in sums)
+    finite = jnp.isfinite(acc) & jnp.isfinite(fdyn) & jnp.isfinite(travel) & jnp.isfinite(fmax)
+    status = jnp.where(finite, STATUS_OK, STATUS_NONFINITE).astype(jnp.int32)
+    return Metrics(acc, fdyn, travel, fmax, lift / count, status)
+
+
+def _scan_statistics(coef: _Coefficients, roads, n_settle: int, f_static: float, unroll: int = 1):
+    """(Σy² per output, max|F_dyn|, lift-off count), each ``(n_roads, n_designs)``, by lax.scan."""
+    dtype = roads.dtype
+    shape = (roads.shape[0], coef.g[0].shape[0])
     u_t = roads.T[:, :, None]  # (T, R, 1): one sample per road, shared by all designs
     xi0 = [-b * u_t[0] + jnp.zeros(shape, dtype) for b in coef.b1]
-    f_static = jnp.asarray(scenario.vehicle.static_load, dtype)
+    f_static = jnp.asarray(f_static, dtype)
 
     def settle(xi, u):
         return _advance(coef, xi, u), None
@@ -286,11 +304,55 @@ def batch_metrics(scenario: Scenario, k_s, b_s, roads, *, n_settle: int = 0,
     zeros = jnp.zeros(shape, dtype)
     init = (xi, (zeros, zeros, zeros), zeros, zeros)
     (_, sums, fmax, lift), _ = lax.scan(measure, init, u_t[n_settle:], unroll=unroll)
-    count = n_t - n_settle
-    acc, fdyn, travel = (jnp.sqrt(s / count) for s in sums)
-    finite = jnp.isfinite(acc) & jnp.isfinite(fdyn) & jnp.isfinite(travel) & jnp.isfinite(fmax)
-    status = jnp.where(finite, STATUS_OK, STATUS_NONFINITE).astype(jnp.int32)
-    return Metrics(acc, fdyn, travel, fmax, lift / count, status)
+    return sums, fmax, lift
+
+
+def _pack(coef: _Coefficients):
+    """``(K, n_designs)`` rows in the native kernel's order, and the nonzero mask of C."""
+    zero = jnp.zeros_like(coef.g[0])
+    c_rows = [c if c is not None else zero for row in coef.c for c in row]
+    mask = sum(1 << i for i, c in enumerate(c for row in coef.c for c in row) if c is not None)
+    rows = [a for row in coef.a for a in row] + list(coef.g) + list(coef.b1) + c_rows
+    return jnp.stack(rows + list(coef.du)), mask
+
+
+def _unpack(pack, n: int, m: int, mask: int) -> _Coefficients:
+    rows = list(pack)
+    a, rows = rows[: n * n], rows[n * n :]
+    g, b1, rows = rows[:n], rows[n : 2 * n], rows[2 * n :]
+    c, du = rows[: m * n], rows[m * n :]
+    c = [ci if mask >> i & 1 else None for i, ci in enumerate(c)]
+    return _Coefficients(a=[a[i * n : (i + 1) * n] for i in range(n)], g=g, b1=b1,
+                         c=[c[j * n : (j + 1) * n] for j in range(m)], du=du)
+
+
+def _native_statistics(coef: _Coefficients, roads, n_settle: int, f_static: float):
+    """What :func:`_scan_statistics` returns, from the compiled kernel of :mod:`qcm_jax.native`."""
+    pack, mask = _pack(coef)
+    static = (len(coef.g), len(coef.du), mask, int(n_settle), float(f_static))
+    stats = _native_packed(pack, roads, static)
+    m = len(coef.du)
+    return tuple(stats[:m]), stats[m], stats[m + 1]
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(2,))
+def _native_packed(pack, roads, static):
+    n, m, mask, n_settle, f_static = static
+    return native.recurrence(pack, roads, n_states=n, n_outputs=m, c_mask=mask,
+                             n_settle=n_settle, f_static=f_static)
+
+
+@_native_packed.defjvp
+def _native_packed_jvp(static, primals, tangents):
+    """Derivatives of the same arithmetic, through the ``lax.scan`` kernel."""
+    n, m, mask, n_settle, f_static = static
+
+    def scan(pack, roads):
+        sums, fmax, lift = _scan_statistics(_unpack(pack, n, m, mask), roads, n_settle, f_static)
+        return jnp.stack([*sums, fmax, lift])
+
+    _, tangent = jax.jvp(scan, primals, tangents)
+    return _native_packed(*primals, static), tangent
 
 
 def settle_steps(scenario: Scenario) -> int:
@@ -338,6 +400,7 @@ def simulate(
     validate: bool = True,
     on_chunk=None,
     devices=None,
+    kernel: str | None = None,
 ) -> Metrics:
     """RMS metrics of every design driven over every road seed.
 
@@ -358,6 +421,9 @@ def simulate(
         on_chunk: optional ``callback(n_simulations_done_in_chunk)`` (progress bars).
         devices: devices to split the design axis over; default every device JAX has (all
             processes'), see :mod:`qcm_jax.distributed`. Results do not depend on it.
+        kernel: time-domain kernel, ``"auto"`` (default, from ``$QCM_JAX_KERNEL``): the
+            compiled CPU kernel of :mod:`qcm_jax.native` where it builds, else ``"scan"``
+            (``lax.scan``, any backend); ``"native"`` insists on the former. Bit-identical.
 
     Returns:
         :class:`Metrics` of numpy arrays, each field ``(n_seeds, n_designs)``.
@@ -377,6 +443,8 @@ def simulate(
             raise ValueError(f"method = {method!r}: expected time or spectral")
         if max_batch is not None and int(max_batch) < 1:
             raise ValueError(f"max_batch = {max_batch}: must be ≥ 1")
+        if kernel is not None and kernel not in native.KERNELS:
+            raise ValueError(f"kernel = {kernel!r}: expected one of {', '.join(native.KERNELS)}")
     if method == "spectral":
         from qcm_jax.spectral import spectral_metrics
 
@@ -384,14 +452,17 @@ def simulate(
     roads = drive(scenario, road_lib.road_samples(
         scenario.road, seeds, scenario.speed, scenario.dt, dtype=dtype))
     mesh = distributed.batch_mesh(devices)
+    platform = (mesh.devices.flat[0] if mesh is not None else jax.devices()[0]).platform
+    kernel = native.resolve(kernel, platform)
     if max_batch is None:
         max_batch = MAX_BATCH_PER_DEVICE * (1 if mesh is None else mesh.size)
     if mesh is None:
         def run(ks, bs, rd):
             return _run_batch(ks, bs, rd, scenario=scenario, n_settle=settle_steps(scenario),
-                              dtype=dtype, unroll=int(unroll))
+                              dtype=dtype, unroll=int(unroll), kernel=kernel)
     else:
-        run = _sharded_runner(scenario, settle_steps(scenario), dtype, int(unroll), mesh)
+        run = _sharded_runner(scenario, settle_steps(scenario), dtype, int(unroll), mesh,
+                              kernel)
     return _chunked(run, k_s.astype(dtype), b_s.astype(dtype), roads, max_batch, on_chunk, mesh)
 
 
@@ -405,7 +476,7 @@ def _validate_seeds(seeds: np.ndarray) -> None:
 
 
 @functools.lru_cache(maxsize=64)
-def _sharded_runner(scenario, n_settle, dtype, unroll, mesh):
+def _sharded_runner(scenario, n_settle, dtype, unroll, mesh, kernel="scan"):
     """``_run_batch`` with the design axis split over ``mesh`` (roads replicated).
 
     ``shard_map``: every device runs the whole kernel on its own designs, with no collective
@@ -417,7 +488,7 @@ def _sharded_runner(scenario, n_settle, dtype, unroll, mesh):
 
     def run(k_s, b_s, roads):
         return batch_metrics(scenario, k_s, b_s, roads, n_settle=n_settle, dtype=dtype,
-                             unroll=unroll)
+                             unroll=unroll, kernel=kernel)
 
     mapped = jax.shard_map(run, mesh=mesh, in_specs=(designs, designs, PartitionSpec()),
                            out_specs=Metrics(*([out] * len(Metrics._fields))),

@@ -1,0 +1,191 @@
+"""The time-domain kernel as a compiled CPU custom call (``jax.ffi``), built on first use.
+
+XLA:CPU compiles :func:`qcm_jax.simulate.batch_metrics`'s ``lax.scan`` body into one loop per
+carried array, so every time step reloads the whole state and every per-design coefficient
+(measured: ~7 % of the CPU's FMA peak). ``csrc/recurrence.cc`` runs the same recurrence with
+the state of one SIMD vector of designs × 2 roads held in registers through all time steps, on
+every core (~3× faster on one core, bit-identical results; benchmarks/README.md).
+
+The library is compiled once per system shape (states, outputs, nonzero pattern of C) with the
+machine's C++ compiler (``$CXX``, else ``c++``/``g++``/``clang++``) against the FFI headers that
+ship with jaxlib, and kept in ``$QCM_JAX_NATIVE_DIR`` (default ``~/.cache/qcm_jax/native``;
+about 3 s the first time, a file load afterwards). Where there is no compiler, or the backend
+is not a CPU, :func:`available` says why and the ``lax.scan`` kernel runs instead.
+
+Which kernel runs: ``QCM_JAX_KERNEL`` = ``auto`` (default: this one on CPU when it builds),
+``native`` (this one or an error) or ``scan``; the ``kernel=`` argument of
+:func:`qcm_jax.simulate.simulate` overrides it.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import jax
+import numpy as np
+
+__all__ = ["KERNELS", "ENV_KERNEL", "ENV_DIR", "available", "resolve", "recurrence", "threads"]
+
+KERNELS = ("auto", "native", "scan")
+ENV_KERNEL = "QCM_JAX_KERNEL"
+ENV_DIR = "QCM_JAX_NATIVE_DIR"
+ROADS = 2  # roads advanced together per design vector (1 and 2 measured equal, 3–5 slower)
+_SOURCE = Path(__file__).with_name("csrc") / "recurrence.cc"
+_FLAGS = ("-O3", "-std=c++17", "-shared", "-fPIC", "-w")
+
+
+class NativeError(RuntimeError):
+    """The native kernel cannot be built or loaded here (the message says why)."""
+
+
+def resolve(kernel: str | None, platform_name: str | None = None) -> str:
+    """``"native"`` or ``"scan"``: the kernel that ``kernel`` (or ``$QCM_JAX_KERNEL``) selects.
+
+    Raises:
+        ValueError: an unknown name, or ``"native"`` where it cannot run (the reason is given).
+    """
+    name = kernel if kernel is not None else os.environ.get(ENV_KERNEL, "auto") or "auto"
+    if name not in KERNELS:
+        source = "kernel" if kernel is not None else ENV_KERNEL
+        raise ValueError(f"{source} = {name!r}: expected one of {', '.join(KERNELS)}")
+    if name == "scan":
+        return "scan"
+    why = _unavailable(platform_name or jax.default_backend())
+    if why is None:
+        return "native"
+    if name == "native":
+        raise ValueError(f"kernel = 'native': not available here ({why}); use 'scan' or 'auto'")
+    return "scan"
+
+
+def available(platform_name: str | None = None) -> tuple[bool, str]:
+    """(can the native kernel run on this backend, a one-line reason)."""
+    why = _unavailable(platform_name or jax.default_backend())
+    return why is None, why or "built and loaded"
+
+
+def _unavailable(platform_name: str) -> str | None:
+    if platform_name != "cpu":
+        return f"backend is {platform_name}, the native kernel is CPU only"
+    try:
+        _library(4, 3, 0x51F)  # the unweighted quarter car: every shape builds the same way
+    except NativeError as err:
+        return str(err)
+    return None
+
+
+def threads() -> int:
+    """Threads one call uses: the cores this process may run on, shared by its CPU devices."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, cores // max(1, jax.local_device_count("cpu")))
+
+
+def recurrence(coef, roads, *, n_states: int, n_outputs: int, c_mask: int, n_settle: int,
+               f_static: float):
+    """Run the kernel: statistics ``(n_outputs + 2, n_roads, n_designs)``.
+
+    Args:
+        coef: ``(K, n_designs)`` rows A_d (row-major), A_d B_1 + B_0, B_1, C (row-major, zeros
+            where ``c_mask`` has no bit), C B_1 + D; K = n² + 2n + m·n + m.
+        roads: ``(n_roads, T)`` input samples, the same dtype (float32 or float64).
+        c_mask: bit ``m * n_states + j`` set where C[m, j] is structurally nonzero.
+        n_settle: leading samples advanced but not measured.
+        f_static: static tyre load in N (lift-off threshold).
+
+    Returns:
+        Σ y_m² for each output, max |F_dyn| and the count of samples with F_dyn < −f_static.
+    """
+    dtype = np.dtype(coef.dtype)
+    name = _library(n_states, n_outputs, c_mask)[{np.float32: 0, np.float64: 1}[dtype.type]]
+    shape = (n_outputs + 2, roads.shape[0], coef.shape[1])
+    call = jax.ffi.ffi_call(name, jax.ShapeDtypeStruct(shape, dtype), vmap_method="sequential")
+    return call(roads, coef, n_settle=np.int64(n_settle), f_static=np.float64(f_static),
+                threads=np.int64(threads()))
+
+
+@functools.lru_cache(maxsize=None)
+def _library(n_states: int, n_outputs: int, c_mask: int) -> tuple[str, str]:
+    """Build (or find) and register the library of one system shape; its two target names."""
+    defines = (f"-DQCM_N={n_states}", f"-DQCM_M={n_outputs}", f"-DQCM_CMASK={c_mask:#x}ULL",
+               f"-DQCM_ROADS={ROADS}")
+    path = _build(defines)
+    try:
+        lib = ctypes.cdll.LoadLibrary(str(path))
+    except OSError as err:
+        raise NativeError(f"cannot load {path}: {err}") from None
+    tag = f"{n_states}_{n_outputs}_{c_mask:x}"
+    names = (f"qcm_recurrence_f32_{tag}", f"qcm_recurrence_f64_{tag}")
+    for name, symbol in zip(names, (lib.QcmRecurrenceF32, lib.QcmRecurrenceF64)):
+        jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(symbol), platform="cpu")
+    return names
+
+
+def _compiler() -> str:
+    for name in (os.environ.get("CXX"), "c++", "g++", "clang++"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    raise NativeError("no C++ compiler found (set CXX, or install g++ or clang++)")
+
+
+def _cache_dir() -> Path:
+    where = os.environ.get(ENV_DIR) or str(Path.home() / ".cache" / "qcm_jax" / "native")
+    try:
+        Path(where).mkdir(parents=True, exist_ok=True)
+        if os.access(where, os.W_OK):
+            return Path(where)
+    except OSError:
+        pass
+    fallback = Path(tempfile.gettempdir()) / f"qcm_jax-native-{os.getuid()}"
+    fallback.mkdir(parents=True, exist_ok=True)
+    return fallback
+
+
+def _cpu_signature() -> str:
+    """What ``-march=native`` depends on: the CPU's model and flags (Linux), else its name."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            lines = [ln for ln in f if ln.startswith(("model name", "flags", "Features"))]
+        return "".join(sorted(set(lines)))
+    except OSError:
+        return platform.processor() + platform.machine()
+
+
+def _build(defines: tuple[str, ...]) -> Path:
+    """Compile ``csrc/recurrence.cc`` with ``defines`` unless an identical build is cached."""
+    import jaxlib
+
+    cxx = _compiler()
+    include = jax.ffi.include_dir()
+    source = _SOURCE.read_bytes()
+    key = hashlib.sha256(b"\0".join(
+        [source, cxx.encode(), " ".join(_FLAGS + defines).encode(), jaxlib.__version__.encode(),
+         _cpu_signature().encode()])).hexdigest()[:16]
+    target = _cache_dir() / f"recurrence-{key}.so"
+    if target.exists():
+        return target
+    tmp = target.with_name(f"{target.name}.{os.getpid()}.tmp")
+    errors = []
+    for arch in (("-march=native",), ()):  # some compilers (older clang on ARM) lack it
+        cmd = [cxx, *_FLAGS, *arch, *defines, "-I", include, str(_SOURCE), "-o", str(tmp)]
+        try:
+            run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        except (OSError, subprocess.TimeoutExpired) as err:
+            errors.append(str(err))
+            continue
+        if run.returncode == 0:
+            os.replace(tmp, target)  # atomic: concurrent builders never see a partial file
+            return target
+        errors.append(run.stderr.strip().splitlines()[-1] if run.stderr.strip() else "failed")
+    tmp.unlink(missing_ok=True)
+    raise NativeError(f"building the native kernel with {cxx} failed: {errors[-1]}")
