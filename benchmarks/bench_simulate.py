@@ -30,6 +30,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -67,12 +68,19 @@ def _roads64(sc, seeds) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 
 
-def run_throughput(sc, batches, repeats: int, peak_gflops: float, max_batch: int | None = None):
-    """Time-domain ``simulate`` for each batch size; one row (dict) per batch."""
+def run_throughput(sc, batches, repeats: int, peak_gflops: float, max_batch: int | None = None,
+                   kernel: str | None = None):
+    """Time-domain ``simulate`` for each batch size; one row (dict) per batch.
+
+    ``kernel`` is passed to ``simulate`` (None: ``$QCM_JAX_KERNEL``, i.e. the default).
+    """
+    from qcm_jax import native
     from qcm_jax.simulate import n_steps, simulate
 
     steps = n_steps(sc)
     chunk = {} if max_batch is None else {"max_batch": int(max_batch)}
+    chunk["kernel"] = kernel
+    name = native.resolve(kernel)
     rows = []
     for n in batches:
         n_seeds, n_designs = C.design_split(n)
@@ -87,10 +95,11 @@ def run_throughput(sc, batches, repeats: int, peak_gflops: float, max_batch: int
             "best_s": t.best_s,
             "compile_s": t.compile_s, "times_s": t.times_s,
             "simulations_per_s": sims / t.best_s, "steps_per_s": sims * steps / t.best_s,
-            "gflops": gflops, "percent_of_peak": 100.0 * gflops / peak_gflops,
+            "gflops": gflops, "percent_of_peak": 100.0 * gflops / peak_gflops, "kernel": name,
         })
-        print(f"  time domain  N = {sims:>7,}: {t.best_s:8.4f} s, compile {t.compile_s:6.2f} s, "
-              f"{sims / t.best_s:10.4g} sim/s, {gflops:6.2f} GFLOP/s", flush=True)
+        print(f"  time domain  N = {sims:>7,} ({name:>6}): {t.best_s:8.4f} s, compile "
+              f"{t.compile_s:6.2f} s, {sims / t.best_s:10.4g} sim/s, {gflops:6.2f} GFLOP/s",
+              flush=True)
     return rows
 
 
@@ -375,6 +384,17 @@ def tables(res: dict) -> str:
                  C.si(td["simulations_per_s"]),
                  _ratio(td['simulations_per_s'] / lsim['simulations_per_s']), "–"])
     out.append(C.table(["baseline", "batch", "sim/s", "vs lsim", "max rel. diff RMS"], base))
+    if res.get("scan_kernel"):
+        own = {r["n_simulations"]: r for r in res["time_domain"]}
+        out.append(C.table(
+            ["N", f"{res['scenario']['kernel']} sim/s", "lax.scan sim/s", "ratio",
+             "GFLOP/s", "lax.scan GFLOP/s", "% peak", "lax.scan % peak"],
+            [[f"{r['n_simulations']:,}", C.si(own[r["n_simulations"]]["simulations_per_s"]),
+              C.si(r["simulations_per_s"]),
+              _ratio(own[r["n_simulations"]]["simulations_per_s"] / r["simulations_per_s"]),
+              own[r["n_simulations"]]["gflops"], r["gflops"],
+              f"{own[r['n_simulations']]['percent_of_peak']:.1f} %",
+              f"{r['percent_of_peak']:.1f} %"] for r in res["scan_kernel"]]))
     cli = res["cli"]
     out.append(C.table(["qcm-jax simulate (1 design), cold process", "wall s"], [
         ["`import jax, jax.numpy` alone", cli["import_jax_s"]],
@@ -401,6 +421,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--devices", type=int, default=None,
                    help="split the CPU into N XLA devices (qcm_jax.distributed."
                         "use_cpu_devices); default: JAX's default, one CPU device")
+    p.add_argument("--kernel", choices=("auto", "native", "scan"), default=None,
+                   help="time-domain kernel for every run, child processes included (sets "
+                        "QCM_JAX_KERNEL; default: the library's, auto). Unless it is scan, the "
+                        "lax.scan kernel is also timed at N >= 10k for comparison")
     p.add_argument("--repeats", type=int, default=3, help="steady-state repeats (min is kept)")
     p.add_argument("--lsim-sims", type=int, default=None, help="lsim runs to time (default 6)")
     p.add_argument("--numpy-batch", type=int, default=None, help="numpy loop batch (1,000)")
@@ -413,6 +437,8 @@ def main(argv=None) -> dict:
     import jax
 
     args = parse_args(argv)
+    if args.kernel:
+        os.environ["QCM_JAX_KERNEL"] = args.kernel  # children (memory, CLI) inherit it
     if args.devices:
         from qcm_jax import distributed
 
@@ -420,6 +446,7 @@ def main(argv=None) -> dict:
     quick = args.quick
     length = QUICK_LENGTH if quick else 250.0
     sc = _scenario(length)
+    from qcm_jax import native
     from qcm_jax.simulate import n_steps
 
     batches = list(QUICK_BATCHES if quick else FULL_BATCHES)
@@ -431,6 +458,9 @@ def main(argv=None) -> dict:
     print(f"Scenario: L = {length:g} m, v = {sc.speed:g} m/s, dt = {sc.dt:g} s, "
           f"{n_steps(sc):,} steps, {sc.hold.upper()}; float32; jax {jax.__version__}; "
           f"{len(jax.devices())} device(s)", flush=True)
+    kernel = native.resolve(None)
+    print(f"Kernel: {kernel} ({native.available()[1]}; {native.threads()} thread(s) per call)",
+          flush=True)
     repeats = 1 if quick else args.repeats
     res = {
         "benchmark": "simulate",
@@ -442,10 +472,16 @@ def main(argv=None) -> dict:
         "flop_breakdown": C.FLOP_BREAKDOWN,
         "scenario": {"length_m": length, "speed_m_s": sc.speed, "dt_s": sc.dt,
                      "steps": n_steps(sc), "hold": sc.hold, "dtype": "float32",
-                     "devices": len(jax.devices()), "max_batch": args.chunk or "default"},
+                     "devices": len(jax.devices()), "max_batch": args.chunk or "default",
+                     "kernel": kernel, "native_available": native.available()[1],
+                     "native_threads_per_call": native.threads()},
         "split": "n_seeds = min(N, 10), n_designs = N // n_seeds; every design over every seed",
     }
     res["time_domain"] = run_throughput(sc, batches, repeats, peak["peak_gflops"], args.chunk)
+    if kernel != "scan":  # the lax.scan kernel beside it, in the same run
+        big = [n for n in batches if n >= 10_000] or batches[-1:]
+        res["scan_kernel"] = run_throughput(sc, big, repeats, peak["peak_gflops"], args.chunk,
+                                            kernel="scan")
     res["spectral"] = run_spectral(sc, batches, repeats)
     res["memory"] = run_memory(length, batches if not quick else batches[-1:], args.chunk)
     res["lsim"] = run_lsim(sc, args.lsim_sims or (2 if quick else 6))

@@ -15,18 +15,32 @@ With the road height known only at the samples t_k = k·dt, two exact readings e
 
 No Euler or Runge–Kutta approximation is involved: for an input that really is piecewise linear
 (or constant) the recurrence is exact to rounding.
+
+The exponential itself is :func:`expm`: scaling and squaring with a degree-18 Taylor polynomial,
+written for batches of small matrices (the batch is the vectorized axis). It is as accurate as
+``jax.scipy.linalg.expm`` (tested against ``scipy.linalg.expm``) and ~10× faster on batches of
+designs, where JAX's evaluates all of its Padé branches and uses XLA's slow batched small dots.
 """
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax import lax
 
-__all__ = ["Discrete", "discretize", "HOLDS"]
+__all__ = ["Discrete", "discretize", "expm", "HOLDS"]
 
 HOLDS = ("foh", "zoh")
+# Taylor degree 18 on ‖X‖₁ ≤ 1: the remainder Σ_{k>18} 1/k! ≈ 8e-18 is below float64's
+# half-ulp; evaluated Paterson–Stockmeyer style in 7 products (X², X³, X⁴, then Horner in X⁴).
+_DEGREE = 18
+_THETA = 1.0
+_TAYLOR = [1.0 / math.factorial(k) for k in range(_DEGREE + 1)]
+MAX_SQUARINGS = 16  # as jax.scipy.linalg.expm: ‖X‖₁ up to 65,536, NaN beyond
+_LANES = 16  # batches are padded to whole SIMD vectors: every matrix takes the same code
 
 
 class Discrete(NamedTuple):
@@ -60,11 +74,65 @@ def discretize(A, B, dt: float, hold: str = "foh") -> Discrete:
     block = block.at[..., :n, :n].set(A * dt)
     block = block.at[..., :n, n : n + m].set(B * dt)
     block = block.at[..., n : n + m, n + m :].set(jnp.eye(m, dtype=A.dtype))
-    flat = block.reshape((-1, size, size))
-    expo = jax.vmap(jax.scipy.linalg.expm)(flat).reshape(batch + (size, size))
+    expo = expm(block)
     a = expo[..., :n, :n]
     gamma1 = expo[..., :n, n : n + m]
     gamma2 = expo[..., :n, n + m :]
     if hold == "zoh":
         return Discrete(a, gamma1, jnp.zeros_like(gamma2))
     return Discrete(a, gamma1 - gamma2, gamma2)
+
+
+def _matmul(X, Y):
+    """Products of ``(n, n, B)`` stacks, the batch last (elementwise: XLA vectorizes over B)."""
+    out = X[:, 0:1] * Y[0:1]
+    for k in range(1, X.shape[1]):
+        out = out + X[:, k : k + 1] * Y[k : k + 1]
+    return out
+
+
+def expm(M):
+    """Matrix exponential of ``(..., n, n)`` matrices (batched over the leading axes).
+
+    Scaling and squaring: X = M / 2^s with s = max(0, ⌈log₂ ‖M‖₁⌉) per matrix (an exact power
+    of two), e^X from its degree-18 Taylor polynomial, then s squarings. Each matrix's result
+    depends only on that matrix, never on the batch it is in (squarings are masked per matrix;
+    a step is skipped only when no matrix needs it). Matrices needing more than
+    ``MAX_SQUARINGS`` squarings give NaN, as ``jax.scipy.linalg.expm`` does.
+    """
+    M = jnp.asarray(M)
+    batch, n = M.shape[:-2], M.shape[-1]
+    flat = M.reshape((-1, n, n))
+    count = flat.shape[0]
+    pad = -count % _LANES
+    if pad:
+        flat = jnp.concatenate([flat, jnp.zeros((pad, n, n), flat.dtype)])
+    X = jnp.moveaxis(flat, 0, -1)  # (n, n, B)
+    norm = jnp.max(jnp.sum(jnp.abs(X), axis=0), axis=0)
+    s = jnp.maximum(jnp.ceil(jnp.log2(norm / _THETA)), 0.0)
+    X = X * jnp.exp2(-s)
+    eye = jnp.broadcast_to(jnp.eye(n, dtype=X.dtype)[:, :, None], X.shape)
+    X2 = _matmul(X, X)
+    powers = [eye, X, X2, _matmul(X2, X)]
+    X4 = _matmul(X2, X2)
+
+    def block(j):  # Σ_i c_{4j+i} X^i, i < 4
+        terms = [_TAYLOR[4 * j + i] * powers[i] for i in range(4) if 4 * j + i <= _DEGREE]
+        total = terms[0]
+        for t in terms[1:]:
+            total = total + t
+        return total
+
+    R = block(4)
+    for j in (3, 2, 1, 0):
+        R = _matmul(R, X4) + block(j)
+
+    def square(R, i):
+        needed = i < s
+        R = lax.cond(jnp.any(needed), lambda R: jnp.where(needed, _matmul(R, R), R),
+                     lambda R: R, R)
+        return R, None
+
+    R, _ = lax.scan(square, R, jnp.arange(MAX_SQUARINGS, dtype=s.dtype))
+    R = jnp.where(s > MAX_SQUARINGS, jnp.nan, R)
+    return jnp.moveaxis(R, -1, 0)[:count].reshape(batch + (n, n))

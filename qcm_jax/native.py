@@ -186,6 +186,7 @@ def _build(defines: tuple[str, ...]) -> Path:
         if run.returncode == 0:
             os.replace(tmp, target)  # atomic: concurrent builders never see a partial file
             return target
-        errors.append(run.stderr.strip().splitlines()[-1] if run.stderr.strip() else "failed")
+        lines = run.stderr.strip().splitlines()
+        errors.append(lines[-1] if lines else f"exit status {run.returncode}")
     tmp.unlink(missing_ok=True)
     raise NativeError(f"building the native kernel with {cxx} failed: {errors[-1]}")

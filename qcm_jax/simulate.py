@@ -28,9 +28,8 @@ import numpy as np
 from jax import lax
 from jax.sharding import PartitionSpec
 
-from qcm_jax import distributed, native
+from qcm_jax import distributed, native, weighting
 from qcm_jax import road as road_lib
-from qcm_jax import weighting
 from qcm_jax.discretize import HOLDS, discretize
 from qcm_jax.vehicle import (
     Vehicle,
@@ -61,9 +60,11 @@ STATUS_NONFINITE = 1
 TRANSIENTS = ("include", "discard")
 COMFORTS = ("unweighted", "weighted")
 METHODS = ("time", "spectral")
-# Simulations per device in one compiled call: small enough that the carry (≈ 9 arrays) stays
-# in a core's L2 cache, large enough to hide the per-step overhead (measured: ~2k–4k best).
-MAX_BATCH_PER_DEVICE = 4096
+# Simulations per device in one compiled call. lax.scan: small enough that the carry (≈ 9
+# arrays) stays in a core's L2 cache, large enough to hide the per-step overhead (measured:
+# ~2k–4k best). Native kernel: its state lives in registers, so only the per-call cost (~1–3 ms:
+# dispatch, discretization, threads) limits it; 32k keeps that to a few per cent.
+MAX_BATCH_PER_DEVICE = {"scan": 4096, "native": 32768}
 LANES = 16  # AVX-512 holds 16 float32: chunks keep whole vectors of designs
 # Per-executable XLA options of the kernel (not global flags: nothing else in the process
 # changes). 512-bit vectors on AVX-512 CPUs: +15-18 % simulations/s on the paper's workload and
@@ -412,8 +413,9 @@ def simulate(
         method: ``"time"`` (exact discrete-time simulation) or ``"spectral"`` (periodic steady
             state from the transfer functions, :mod:`qcm_jax.spectral`).
         dtype: float32 (default) or float64 (needs ``jax_enable_x64``).
-        max_batch: most simulations run in one compiled call (default 4,096 per device);
-            larger grids are chunked (a result never depends on the chunking).
+        max_batch: most simulations run in one compiled call (default per device: 32,768
+            with the native kernel, 4,096 with lax.scan); larger grids are chunked (a result
+            never depends on the chunking).
         unroll: ``lax.scan`` unroll factor. Measured slower than 1 (the default) at 2 and 4 on
             XLA:CPU, and 4 changed float32 results in the last bits (XLA fuses the unrolled
             steps differently): results are reproducible for a given value, not across values.
@@ -455,7 +457,7 @@ def simulate(
     platform = (mesh.devices.flat[0] if mesh is not None else jax.devices()[0]).platform
     kernel = native.resolve(kernel, platform)
     if max_batch is None:
-        max_batch = MAX_BATCH_PER_DEVICE * (1 if mesh is None else mesh.size)
+        max_batch = MAX_BATCH_PER_DEVICE[kernel] * (1 if mesh is None else mesh.size)
     if mesh is None:
         def run(ks, bs, rd):
             return _run_batch(ks, bs, rd, scenario=scenario, n_settle=settle_steps(scenario),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -202,6 +203,10 @@ def _common(parser, *, out: str | None = "DIR") -> None:
                        help="start jax.distributed with this coordinator (process 0's address)")
     group.add_argument("--num-processes", metavar="P", help="number of processes")
     group.add_argument("--process-id", metavar="I", help="this process's id in [0, P)")
+    group.add_argument("--kernel", metavar="NAME",
+                       help="time-domain kernel: auto (default; env QCM_JAX_KERNEL), native "
+                            "(compiled CPU kernel, built on first use) or scan (lax.scan); "
+                            "bit-identical results")
     parser.add_argument("--progress", action="store_true", default=None,
                         help="always show the progress bar (default: on a terminal)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no table")
@@ -228,6 +233,15 @@ def _runtime_flags(args) -> tuple:
     if coordinator is not None and (n_proc is None or pid is None):
         raise UsageError("--coordinator: needs --num-processes and --process-id")
     devices = _whole("--devices", getattr(args, "devices", None), 1)
+    from qcm_jax import native
+
+    kernel = getattr(args, "kernel", None)
+    if kernel is not None and kernel not in native.KERNELS:
+        raise UsageError(f"--kernel = {kernel!r}: expected one of {', '.join(native.KERNELS)}")
+    env = os.environ.get(native.ENV_KERNEL)
+    if kernel is None and env and env not in native.KERNELS:
+        raise UsageError(f"{native.ENV_KERNEL} = {env!r}: expected one of "
+                         f"{', '.join(native.KERNELS)}")
     return n_proc, pid, coordinator, devices
 
 
@@ -242,6 +256,15 @@ def _setup_runtime(args) -> None:
         distributed.use_cpu_devices(devices)
     if coordinator is not None:
         distributed.initialize(coordinator, n_proc, pid)
+    kernel = getattr(args, "kernel", None)
+    if kernel is not None:
+        from qcm_jax import native
+
+        os.environ[native.ENV_KERNEL] = kernel  # every simulate/optimize call below reads it
+        try:
+            native.resolve(kernel)
+        except ValueError as err:
+            raise UsageError(f"--kernel = {kernel!r}: {str(err).split(': ', 1)[1]}") from None
 
 
 def _compilation_cache() -> None:
@@ -250,8 +273,6 @@ def _compilation_cache() -> None:
     ``QCM_JAX_CACHE_DIR`` (default ``~/.cache/qcm_jax/xla``; ``off`` disables it); JAX's own
     ``JAX_COMPILATION_CACHE_DIR`` wins when set.
     """
-    import os
-
     import jax
 
     if os.environ.get("JAX_COMPILATION_CACHE_DIR"):

@@ -1,0 +1,172 @@
+"""The compiled CPU kernel (qcm_jax.native) against the lax.scan kernel, and its plumbing."""
+
+import functools
+import shutil
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from qcm_jax import native
+from qcm_jax import road as road_lib
+from qcm_jax.simulate import (
+    Scenario,
+    _coefficients,
+    _pack,
+    batch_metrics,
+    drive,
+    simulate,
+)
+from qcm_jax.vehicle import stiffness_damping
+
+PAPER = Scenario()
+HAS_COMPILER = any(shutil.which(c) for c in ("c++", "g++", "clang++"))
+needs_native = pytest.mark.skipif(not HAS_COMPILER, reason="no C++ compiler on this machine")
+
+
+def _designs(n, seed=0):
+    rng = np.random.default_rng(seed)
+    return stiffness_damping(250.0, rng.uniform(0.5, 8.0, n), rng.uniform(0.05, 1.0, n))
+
+
+def test_native_builds_where_a_compiler_exists():
+    ok, why = native.available("cpu")
+    assert ok == HAS_COMPILER, why
+
+
+@needs_native
+@pytest.mark.parametrize("comfort, transient, dtype", [
+    ("unweighted", "include", np.float32), ("unweighted", "discard", np.float64),
+    ("weighted", "include", np.float64), ("weighted", "discard", np.float32)])
+def test_native_equals_scan_bit_for_bit(comfort, transient, dtype):
+    # Two independent codes (XLA's compilation of the scan, the hand-written C++) of the same
+    # arithmetic in the same order: every metric and status identical, NaN-free.
+    sc = PAPER._replace(comfort=comfort, transient=transient,
+                        road=PAPER.road._replace(length=40.0))
+    k_s, b_s = _designs(37)
+    got = simulate(sc, k_s, b_s, [0, 3, 5], dtype=dtype, kernel="native")
+    ref = simulate(sc, k_s, b_s, [0, 3, 5], dtype=dtype, kernel="scan")
+    for name, a, b in zip(got._fields, got, ref):
+        np.testing.assert_array_equal(a, b, err_msg=name)
+    assert np.isfinite(got.acc_rms).all() and (got.liftoff_fraction >= 0).all()
+
+
+def _inputs(k_s, b_s, n_roads, sc, dtype=np.float32):
+    roads = drive(sc, road_lib.road_samples(sc.road, np.arange(n_roads), sc.speed, sc.dt,
+                                            dtype=dtype))
+    pack, mask = _pack(_coefficients(sc, jnp.asarray(k_s, dtype), jnp.asarray(b_s, dtype),
+                                     np.dtype(dtype)))
+    return np.asarray(pack), np.asarray(roads), mask
+
+
+@needs_native
+def test_native_result_independent_of_batch_position_and_threads(monkeypatch):
+    # Any number of designs (partial SIMD vectors included), any number of roads (partial road
+    # groups included), any thread count: a simulation's numbers are its own. (The inputs are
+    # made once and sliced: this checks the kernel, not XLA's coefficients or roads.)
+    sc = PAPER._replace(road=PAPER.road._replace(length=30.0))
+    pack, roads, mask = _inputs(*_designs(37, seed=1), 3, sc)
+
+    def stats(cols, rows):
+        out = native.recurrence(jnp.asarray(pack[:, cols]), jnp.asarray(roads[rows]), n_states=4,
+                                n_outputs=3, c_mask=mask, n_settle=7,
+                                f_static=sc.vehicle.static_load)
+        return np.asarray(out)
+
+    full = stats(slice(None), slice(None))
+    assert full.shape == (5, 3, 37)
+    for threads in (1, 2, 5):
+        monkeypatch.setattr(native, "threads", lambda t=threads: t)
+        np.testing.assert_array_equal(stats(slice(None), slice(None)), full)
+        np.testing.assert_array_equal(stats(slice(20, 25), slice(None)), full[:, :, 20:25])
+        np.testing.assert_array_equal(stats(slice(36, 37), slice(2, 3)), full[:, 2:, 36:])
+        np.testing.assert_array_equal(stats(slice(0, 17), slice(1, 3)), full[:, 1:, :17])
+
+
+@needs_native
+def test_native_reports_divergence_per_simulation():
+    # A negative damping makes the car unstable: that simulation, and only it, goes non-finite.
+    sc = PAPER._replace(road=PAPER.road._replace(length=30.0))
+    k_s, b_s = _designs(3, seed=2)
+    b_s = np.array(b_s, float)
+    b_s[1] = -60000.0
+    roads = road_lib.road_samples(sc.road, np.arange(2), sc.speed, sc.dt, dtype=np.float32)
+    m = batch_metrics(sc, jnp.asarray(k_s, jnp.float32), jnp.asarray(b_s, jnp.float32), roads,
+                      kernel="native")
+    assert (np.asarray(m.status)[:, 1] == 1).all()
+    assert (np.asarray(m.status)[:, [0, 2]] == 0).all()
+    assert np.isfinite(np.asarray(m.acc_rms)[:, [0, 2]]).all()
+
+
+@needs_native
+def test_native_derivatives_equal_the_scan_kernel():
+    # The native kernel takes its derivatives from the scan kernel: forward and reverse mode
+    # must give the scan kernel's numbers, and both must match central differences in float64.
+    sc = PAPER._replace(road=PAPER.road._replace(length=10.0))
+    k_s, b_s = (jnp.asarray(a, jnp.float64) for a in _designs(4, seed=3))
+    roads = road_lib.road_samples(sc.road, np.arange(2), sc.speed, sc.dt, dtype=np.float64)
+
+    @functools.partial(jax.jit, static_argnums=1)
+    def loss(k, kernel):
+        m = batch_metrics(sc, k, b_s, roads, dtype=np.float64, kernel=kernel)
+        return jnp.sum(m.acc_rms * m.fdyn_rms)
+
+    g_native = jax.jit(jax.grad(loss), static_argnums=1)(k_s, "native")
+    g_scan = jax.jit(jax.grad(loss), static_argnums=1)(k_s, "scan")
+    np.testing.assert_allclose(g_native, g_scan, rtol=1e-12)
+    tangent = jnp.ones_like(k_s)
+    _, t_native = jax.jvp(lambda k: loss(k, "native"), (k_s,), (tangent,))
+    np.testing.assert_allclose(t_native, jnp.sum(g_scan), rtol=1e-10)
+    h = 1e-3 * k_s
+    fd = (np.array([loss(k_s.at[i].add(h[i]), "native") - loss(k_s.at[i].add(-h[i]), "native")
+                    for i in range(4)]) / (2 * h))
+    np.testing.assert_allclose(g_native, fd, rtol=1e-5)
+
+
+def test_resolve_names_and_fallbacks(monkeypatch):
+    monkeypatch.delenv(native.ENV_KERNEL, raising=False)
+    assert native.resolve("scan") == "scan"
+    with pytest.raises(ValueError, match=r"kernel = 'fast': expected one of auto, native, scan"):
+        native.resolve("fast")
+    monkeypatch.setenv(native.ENV_KERNEL, "quick")
+    with pytest.raises(ValueError, match="QCM_JAX_KERNEL = 'quick'"):
+        native.resolve(None)
+    monkeypatch.setenv(native.ENV_KERNEL, "scan")
+    assert native.resolve(None) == "scan"
+    # Not a CPU: auto falls back, native is an error that says why.
+    assert native.resolve("auto", "gpu") == "scan"
+    with pytest.raises(ValueError, match="backend is gpu"):
+        native.resolve("native", "gpu")
+    with pytest.raises(ValueError, match="kernel = 'turbo'"):
+        simulate(PAPER, [2.0e4], [1.0e3], kernel="turbo")
+
+
+def test_failed_build_is_one_clear_error(monkeypatch, tmp_path):
+    monkeypatch.setenv(native.ENV_DIR, str(tmp_path))
+    monkeypatch.setattr(native, "_compiler", lambda: "/bin/false")
+    with pytest.raises(native.NativeError, match="building the native kernel with /bin/false "
+                                                 "failed: exit status 1"):
+        native._build(("-DQCM_N=4", "-DQCM_M=3", "-DQCM_CMASK=0x51fULL", "-DQCM_ROADS=2"))
+    assert not list(tmp_path.iterdir())  # no partial library left behind
+
+    def none():
+        raise native.NativeError("no C++ compiler found (set CXX, or install g++ or clang++)")
+
+    monkeypatch.setattr(native, "_compiler", none)
+    with pytest.raises(native.NativeError, match=r"no C\+\+ compiler"):
+        native._build(("-DQCM_N=4",))
+
+
+@needs_native
+def test_build_is_cached_by_content(monkeypatch, tmp_path):
+    monkeypatch.setenv(native.ENV_DIR, str(tmp_path))
+    defines = ("-DQCM_N=4", "-DQCM_M=3", "-DQCM_CMASK=0x51fULL", "-DQCM_ROADS=2")
+    first = native._build(defines)
+    assert first.parent == tmp_path and first.stat().st_size > 0
+
+    def no_compiling(*args, **kwargs):
+        raise AssertionError("rebuilt a cached library")
+
+    monkeypatch.setattr(native.subprocess, "run", no_compiling)
+    assert native._build(defines) == first
