@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import filecmp
 import hashlib
+import os
 import shutil
 import subprocess
 import sys
@@ -263,6 +264,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--timeout", type=float, default=None,
                    help=f"per run, s (default {FULL_TIMEOUT_S:.0f}; quick {QUICK_TIMEOUT_S:.0f})")
     p.add_argument("--no-api", action="store_true", help="skip the compute-only runs")
+    p.add_argument("--kernel", choices=("auto", "native", "scan"), default=None,
+                   help="time-domain kernel of every run (sets QCM_JAX_KERNEL for the child "
+                        "processes; default: the library's, auto)")
     p.add_argument("--out", type=Path, default=C.RESULTS_DIR / "distributed.json")
     return p.parse_args(argv)
 
@@ -280,6 +284,8 @@ def _speedups(rows: list, key: str) -> dict:
 def main(argv=None) -> dict:
     """Run the CLI and API configurations; print the tables; write the JSON."""
     args = parse_args(argv)
+    if args.kernel:
+        os.environ["QCM_JAX_KERNEL"] = args.kernel  # every child process inherits it
     grid = QUICK_GRID if args.quick else FULL_GRID
     timeout = args.timeout or (QUICK_TIMEOUT_S if args.quick else FULL_TIMEOUT_S)
     repeats = 1 if args.quick else max(1, args.repeats)
@@ -294,10 +300,12 @@ def main(argv=None) -> dict:
         "sweep_command": command, "n_simulations": _n_simulations(grid), "quick": args.quick,
         "machine": info, "load_average_start": C.load_average(), "timeout_s": timeout,
         "target_speedup": TARGET_SPEEDUP,
+        "kernel": os.environ.get("QCM_JAX_KERNEL") or "auto",
     }
     print(f"CPU: {info['cpu_model']}, {info['cores']} cores; jax {info['jax']}; load "
           f"{res['load_average_start']}", flush=True)
-    print(f"# {command}  ({res['n_simulations']:,} simulations)", flush=True)
+    print(f"# {command}  ({res['n_simulations']:,} simulations; kernel {res['kernel']})",
+          flush=True)
     work = Path(tempfile.mkdtemp(prefix="qcm-jax-distributed-"))
     t_all = time.perf_counter()
     try:

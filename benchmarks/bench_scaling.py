@@ -202,6 +202,8 @@ def tables(res: dict) -> str:
         ["time vs steps (all)", f"{sl['steps']:.3f}"],
         ["time vs steps, T ≥ 10,000", f"{sl['steps_ge_10k']:.3f}"],
         ["time vs batch, N ≥ 1,000", f"{sl['batch_ge_1k']:.3f}"],
+        ["time vs batch, N ≥ 10,000", f"{sl['batch_ge_10k']:.3f}" if sl.get("batch_ge_10k")
+         else "–"],
         ["time vs batch, all N", f"{sl['batch_all']:.3f}"],
     ]))
     return "\n\n".join(out)
@@ -210,7 +212,7 @@ def tables(res: dict) -> str:
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--quick", action="store_true", help="tiny sizes (smoke test)")
-    p.add_argument("--repeats", type=int, default=2, help="steady-state repeats (min is kept)")
+    p.add_argument("--repeats", type=int, default=5, help="steady-state repeats (min is kept)")
     p.add_argument("--max-steps", type=int, default=None, help="cap the steps scan")
     p.add_argument("--max-batch", type=int, default=None, help="cap the batch scans")
     p.add_argument("--steps-batch", type=int, default=None, help="batch of the steps scan (1,000)")
@@ -267,6 +269,10 @@ def main(argv=None) -> dict:
         "batch_all": C.loglog_slope([r["n_simulations"] for r in res["batch"]],
                                     [r["best_s"] for r in res["batch"]]),
     }
+    huge = [r for r in res["batch"] if r["n_simulations"] >= 10_000]
+    if len(huge) >= 2:
+        res["slopes"]["batch_ge_10k"] = C.loglog_slope([r["n_simulations"] for r in huge],
+                                                       [r["best_s"] for r in huge])
     res["figures"] = [] if args.no_plot else plot(res, args.out_dir)
     print()
     print(tables(res))

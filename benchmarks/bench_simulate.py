@@ -103,6 +103,41 @@ def run_throughput(sc, batches, repeats: int, peak_gflops: float, max_batch: int
     return rows
 
 
+def run_kernel_only(sc, batches, repeats: int, peak_gflops: float):
+    """The native kernel alone (``qcm_jax.native.recurrence``): roads and coefficients made
+    beforehand, all designs in one call. What ``simulate`` adds on top (road synthesis,
+    discretization, chunking, transfers) is the difference from the time-domain rows."""
+    import jax
+    import jax.numpy as jnp
+
+    from qcm_jax import native
+    from qcm_jax import road as road_lib
+    from qcm_jax.simulate import _coefficients, _pack, drive, n_steps
+
+    steps = n_steps(sc)
+    rows = []
+    for n in batches:
+        n_seeds, n_designs = C.design_split(n)
+        k_s, b_s = C.designs(n_designs)
+        roads = drive(sc, road_lib.road_samples(sc.road, np.arange(n_seeds), sc.speed, sc.dt,
+                                                dtype=np.float32))
+        pack, mask = _pack(_coefficients(sc, jnp.asarray(k_s, jnp.float32),
+                                         jnp.asarray(b_s, jnp.float32), np.dtype(np.float32)))
+        call = jax.jit(lambda p, r: native.recurrence(
+            p, r, n_states=4, n_outputs=3, c_mask=mask, n_settle=0,
+            f_static=sc.vehicle.static_load))
+        t = C.time_call(lambda: call(pack, roads), repeats)
+        sims = n_seeds * n_designs
+        gflops = sims * steps * C.FLOPS_PER_SIM_STEP / t.best_s / 1e9
+        rows.append({"n_simulations": sims, "best_s": t.best_s, "times_s": t.times_s,
+                     "simulations_per_s": sims / t.best_s, "gflops": gflops,
+                     "percent_of_peak": 100.0 * gflops / peak_gflops,
+                     "threads_per_call": native.threads()})
+        print(f"  kernel only  N = {sims:>7,}: {t.best_s:8.4f} s, {sims / t.best_s:10.4g} sim/s, "
+              f"{gflops:6.1f} GFLOP/s", flush=True)
+    return rows
+
+
 def run_spectral(sc, batches, repeats: int):
     """``simulate(method="spectral")`` on the same batches (its cost is per design: the
     steady-state RMS does not depend on the seed, so the seed axis is a broadcast)."""
@@ -386,15 +421,21 @@ def tables(res: dict) -> str:
     out.append(C.table(["baseline", "batch", "sim/s", "vs lsim", "max rel. diff RMS"], base))
     if res.get("scan_kernel"):
         own = {r["n_simulations"]: r for r in res["time_domain"]}
+        alone = {r["n_simulations"]: r for r in res.get("kernel_only", [])}
+        rows = []
+        for r in res["scan_kernel"]:
+            n = r["n_simulations"]
+            a = alone.get(n)
+            rows.append([
+                f"{n:,}", C.si(own[n]["simulations_per_s"]), C.si(r["simulations_per_s"]),
+                _ratio(own[n]["simulations_per_s"] / r["simulations_per_s"]),
+                f"{own[n]['gflops']:.3g} ({own[n]['percent_of_peak']:.1f} %)",
+                f"{r['gflops']:.3g} ({r['percent_of_peak']:.1f} %)",
+                f"{a['gflops']:.3g} ({a['percent_of_peak']:.1f} %)" if a else "–"])
         out.append(C.table(
-            ["N", f"{res['scenario']['kernel']} sim/s", "lax.scan sim/s", "ratio",
-             "GFLOP/s", "lax.scan GFLOP/s", "% peak", "lax.scan % peak"],
-            [[f"{r['n_simulations']:,}", C.si(own[r["n_simulations"]]["simulations_per_s"]),
-              C.si(r["simulations_per_s"]),
-              _ratio(own[r["n_simulations"]]["simulations_per_s"] / r["simulations_per_s"]),
-              own[r["n_simulations"]]["gflops"], r["gflops"],
-              f"{own[r['n_simulations']]['percent_of_peak']:.1f} %",
-              f"{r['percent_of_peak']:.1f} %"] for r in res["scan_kernel"]]))
+            ["N", f"simulate, {res['scenario']['kernel']} sim/s", "simulate, lax.scan sim/s",
+             "ratio", "GFLOP/s (% peak)", "lax.scan GFLOP/s (% peak)",
+             "kernel alone GFLOP/s (% peak)"], rows))
     cli = res["cli"]
     out.append(C.table(["qcm-jax simulate (1 design), cold process", "wall s"], [
         ["`import jax, jax.numpy` alone", cli["import_jax_s"]],
@@ -482,6 +523,8 @@ def main(argv=None) -> dict:
         big = [n for n in batches if n >= 10_000] or batches[-1:]
         res["scan_kernel"] = run_throughput(sc, big, repeats, peak["peak_gflops"], args.chunk,
                                             kernel="scan")
+        if kernel == "native":
+            res["kernel_only"] = run_kernel_only(sc, big, max(repeats, 5), peak["peak_gflops"])
     res["spectral"] = run_spectral(sc, batches, repeats)
     res["memory"] = run_memory(length, batches if not quick else batches[-1:], args.chunk)
     res["lsim"] = run_lsim(sc, args.lsim_sims or (2 if quick else 6))
