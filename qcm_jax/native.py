@@ -82,6 +82,9 @@ def _unavailable(platform_name: str) -> str | None:
     return None
 
 
+_FAILED: dict = {}  # build failures, remembered: a missing compiler is looked for once
+
+
 def threads() -> int:
     """Threads one call uses: the cores this process may run on, shared by its CPU devices."""
     try:
@@ -119,7 +122,13 @@ def _library(n_states: int, n_outputs: int, c_mask: int) -> tuple[str, str]:
     """Build (or find) and register the library of one system shape; its two target names."""
     defines = (f"-DQCM_N={n_states}", f"-DQCM_M={n_outputs}", f"-DQCM_CMASK={c_mask:#x}ULL",
                f"-DQCM_ROADS={ROADS}")
-    path = _build(defines)
+    if defines in _FAILED:
+        raise NativeError(_FAILED[defines])
+    try:
+        path = _build(defines)
+    except NativeError as err:
+        _FAILED[defines] = str(err)
+        raise
     try:
         lib = ctypes.cdll.LoadLibrary(str(path))
     except OSError as err:
@@ -146,9 +155,8 @@ def _cache_dir() -> Path:
             return Path(where)
     except OSError:
         pass
-    fallback = Path(tempfile.gettempdir()) / f"qcm_jax-native-{os.getuid()}"
-    fallback.mkdir(parents=True, exist_ok=True)
-    return fallback
+    # A private folder: a shared temporary one could hold someone else's library.
+    return Path(tempfile.mkdtemp(prefix="qcm_jax-native-"))
 
 
 def _cpu_signature() -> str:

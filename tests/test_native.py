@@ -170,3 +170,18 @@ def test_build_is_cached_by_content(monkeypatch, tmp_path):
 
     monkeypatch.setattr(native.subprocess, "run", no_compiling)
     assert native._build(defines) == first
+
+
+def test_a_failed_build_is_not_retried(monkeypatch):
+    calls = []
+
+    def failing(defines):
+        calls.append(defines)
+        raise native.NativeError("no C++ compiler found (set CXX, or install g++ or clang++)")
+
+    monkeypatch.setattr(native, "_build", failing)
+    monkeypatch.setattr(native, "_FAILED", {})
+    for _ in range(3):  # a shape no other test builds, so nothing is cached for it yet
+        with pytest.raises(native.NativeError, match="no C"):
+            native._library(99, 3, 0x1)
+    assert len(calls) == 1

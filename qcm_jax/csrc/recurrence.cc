@@ -20,8 +20,10 @@
 //   QCM_ROADS  roads advanced together per design vector (they share the coefficients)
 //
 // Determinism: every lane of every vector runs the same instructions, a partial last vector is
-// run on a padded copy, and the split over threads only decides who runs a block, so a
-// simulation's result does not depend on the batch it is in or on the thread count.
+// run on a padded copy, the split over threads only decides who runs a block, and every worker
+// thread takes the calling thread's floating-point environment (rounding, and the flushing of
+// denormals XLA sets up), so a simulation's result does not depend on the batch it is in or on
+// the thread count.
 //
 // Inputs:  roads (n_roads, T); coef (K, n_designs) with rows, in order,
 //          A_d (N×N, row-major), g = A_d B_1 + B_0 (N), B_1 (N), C (M×N, row-major), C B_1 + D (M).
@@ -29,7 +31,9 @@
 // Attributes: n_settle (samples advanced but not measured), f_static (N), threads.
 
 #include <algorithm>
+#include <cfenv>
 #include <cstdint>
+#include <system_error>
 #include <thread>
 #include <type_traits>
 #include <vector>
@@ -155,10 +159,21 @@ void run_all(const T* roads, int64_t n_roads, int64_t n_t, const T* coef, int64_
     work(0, tasks);
     return;
   }
+  std::fenv_t env;
+  std::fegetenv(&env);
+  auto worker = [&](int64_t begin, int64_t end) {
+    std::fesetenv(&env);
+    work(begin, end);
+  };
   std::vector<std::thread> pool;
-  for (int64_t i = 1; i < n; ++i)
-    pool.emplace_back(work, tasks * i / n, tasks * (i + 1) / n);
+  int64_t started = 1;
+  try {
+    for (; started < n; ++started)
+      pool.emplace_back(worker, tasks * started / n, tasks * (started + 1) / n);
+  } catch (const std::system_error&) {  // no more threads: run the rest here
+  }
   work(0, tasks / n);
+  if (started < n) work(tasks * started / n, tasks);
   for (auto& th : pool) th.join();
 }
 
