@@ -78,6 +78,7 @@ RUNTIME_CASES = {
     "process-id-out-of-range": ["--process-id", "5", "--num-processes", "2"],
     "num-processes-0": ["--num-processes", "0", "--process-id", "0"],
     "coordinator-alone": ["--coordinator", "localhost:1"],
+    "kernel-unknown": ["--kernel", "turbo"],
 }
 DESIGN_CASES = {  # commands with --fn/--xi lists
     "fn-reversed-range": ["--fn", "4:1:5"],
@@ -283,6 +284,8 @@ def test_wrong_invocation_exits_2_with_one_line_and_writes_nothing(argv, world, 
     (["simulate", "--devices", "0"], "--devices"),
     (["simulate", "--out", "full"], "full"),
     (["config", "--devices", "0"], "--devices"),
+    (["simulate", "--kernel", "turbo"], "--kernel"),
+    (["sweep", "--kernel", "fast"], "--kernel"),
     (["wheel-load", "--plot", "plain.txt/w.png"], "plain.txt/w.png"),
     (["road", "--psd", "plain.txt/psd.png"], "plain.txt/psd.png"),
     (["road", "--out", "full", "--force"], "full"),
@@ -319,3 +322,19 @@ def test_console_script_gives_the_same_one_line_error(tokens, world):
                           timeout=120, env=env, check=False)
     _check_one_error_line(proc.returncode, proc.stdout, proc.stderr)
     assert _snapshot(world) == before
+
+
+def test_a_bad_kernel_variable_is_one_line_too(world, capsys, monkeypatch):
+    monkeypatch.setenv("QCM_JAX_KERNEL", "quick")
+    before = _snapshot(world)
+    assert cli.main(BASE["simulate"] + ["--out", "new"]) == 2
+    captured = capsys.readouterr()
+    _check_one_error_line(2, captured.out, captured.err)
+    assert "QCM_JAX_KERNEL = 'quick'" in captured.err
+    assert _snapshot(world) == before
+
+
+def test_kernel_flag_lasts_one_command(world, monkeypatch):
+    monkeypatch.delenv("QCM_JAX_KERNEL", raising=False)
+    assert cli.main(BASE["simulate"] + ["--kernel", "scan"]) == 0
+    assert "QCM_JAX_KERNEL" not in os.environ

@@ -9,33 +9,34 @@ one line on stderr and exit status 2; nothing is written.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
-
+from qcm_jax import native
 from qcm_jax.cli._args import (
-    PROG,
-    _Parser,
+    _DESIGN,
+    _OPTIMIZE,
     _SCENARIO_FLAGS,
     _SINGLE_ROAD,
-    _DESIGN,
     _SWEEP_AXES,
-    _OPTIMIZE,
+    PROG,
     _add_flags,
     _common,
+    _compilation_cache,
+    _Parser,
     _runtime_flags,
     _setup_runtime,
-    _compilation_cache,
 )
 from qcm_jax.cli._commands import (
-    _cmd_simulate,
-    _cmd_road,
-    _cmd_sweep,
-    _cmd_wheel_load,
-    _cmd_response,
+    _cmd_config,
     _cmd_optimize,
     _cmd_reproduce,
     _cmd_rerun,
-    _cmd_config,
+    _cmd_response,
+    _cmd_road,
+    _cmd_simulate,
+    _cmd_sweep,
+    _cmd_wheel_load,
 )
 
 __all__ = ["main", "build_parser"]
@@ -124,6 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     """Entry point of ``qcm-jax``; returns the exit status."""
     argv = sys.argv[1:] if argv is None else list(argv)
+    kernel_env = os.environ.get(native.ENV_KERNEL)  # --kernel sets it for this command only
     try:
         args = build_parser().parse_args(argv)
         if args.command == "config":
@@ -143,6 +145,11 @@ def main(argv=None) -> int:
         print(f"{PROG}: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
               file=sys.stderr)
         return 1
+    finally:
+        if kernel_env is None:
+            os.environ.pop(native.ENV_KERNEL, None)
+        else:
+            os.environ[native.ENV_KERNEL] = kernel_env
 
 
 if __name__ == "__main__":
