@@ -501,10 +501,13 @@ def _jax_state() -> dict[str, Any]:
     try:
         import jax
 
+        from qcm_jax import native
+
         return {
             "backend": jax.default_backend(),
             "devices": [str(d) for d in jax.devices()],
             "x64": bool(jax.config.read("jax_enable_x64")),
+            "kernel": native.resolve(None),  # time domain: native or scan (same numbers)
         }
     except Exception as exc:  # noqa: BLE001 - a broken accelerator setup must not stop the run
         return {
@@ -531,7 +534,7 @@ def run_meta(
     Returns:
         a dict with keys ``qcm_jax_version``, ``git`` (``commit``, ``dirty``; ``None`` when the
         source is not a git checkout), ``versions`` (python, jax, jaxlib, numpy, evosax,
-        matplotlib, scipy), ``jax`` (``backend``, ``devices``, ``x64``), ``platform``,
+        matplotlib, scipy), ``jax`` (``backend``, ``devices``, ``x64``, ``kernel``), ``platform``,
         ``timestamp_utc`` (ISO 8601), ``settings``, ``seeds`` and ``command``.
     """
     versions = {"python": platform.python_version()}

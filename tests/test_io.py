@@ -398,6 +398,7 @@ def test_run_meta_is_json_and_complete():
     assert back["jax"]["backend"] == "cpu" or back["jax"]["backend"]
     assert isinstance(back["jax"]["devices"], list) and back["jax"]["devices"]
     assert isinstance(back["jax"]["x64"], bool)
+    assert back["jax"]["kernel"] in ("native", "scan")
     assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\+00:00", back["timestamp_utc"])
     commit = back["git"]["commit"]
     assert commit is None or re.fullmatch(r"[0-9a-f]{40}", commit)
