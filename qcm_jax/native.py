@@ -14,7 +14,9 @@ is not a CPU, :func:`available` says why and the ``lax.scan`` kernel runs instea
 
 Which kernel runs: ``QCM_JAX_KERNEL`` = ``auto`` (default: this one on CPU when it builds),
 ``native`` (this one or an error) or ``scan``; the ``kernel=`` argument of
-:func:`qcm_jax.simulate.simulate` overrides it.
+:func:`qcm_jax.simulate.simulate` overrides it. Threads per call: the cores this process may
+use divided by its CPU devices, or ``QCM_JAX_THREADS`` (e.g. several processes on one host
+without CPU pinning). Neither changes a single bit of the results.
 """
 
 from __future__ import annotations
@@ -32,11 +34,13 @@ from pathlib import Path
 import jax
 import numpy as np
 
-__all__ = ["KERNELS", "ENV_KERNEL", "ENV_DIR", "available", "resolve", "recurrence", "threads"]
+__all__ = ["KERNELS", "ENV_KERNEL", "ENV_DIR", "ENV_THREADS", "available", "check_environment",
+           "resolve", "recurrence", "threads"]
 
 KERNELS = ("auto", "native", "scan")
 ENV_KERNEL = "QCM_JAX_KERNEL"
 ENV_DIR = "QCM_JAX_NATIVE_DIR"
+ENV_THREADS = "QCM_JAX_THREADS"
 ROADS = 2  # roads advanced together per design vector (1 and 2 measured equal, 3–5 slower)
 _SOURCE = Path(__file__).with_name("csrc") / "recurrence.cc"
 _FLAGS = ("-O3", "-std=c++17", "-shared", "-fPIC", "-w")
@@ -85,8 +89,34 @@ def _unavailable(platform_name: str) -> str | None:
 _FAILED: dict = {}  # build failures, remembered: a missing compiler is looked for once
 
 
+def check_environment() -> None:
+    """Raise ``ValueError`` naming the variable if ``QCM_JAX_KERNEL`` or ``QCM_JAX_THREADS`` is
+    set to something unusable (touches nothing of JAX: safe before devices are set up)."""
+    name = os.environ.get(ENV_KERNEL)
+    if name and name not in KERNELS:
+        raise ValueError(f"{ENV_KERNEL} = {name!r}: expected one of {', '.join(KERNELS)}")
+    _threads_from_env()
+
+
+def _threads_from_env() -> int | None:
+    text = os.environ.get(ENV_THREADS)
+    if not text:
+        return None
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1 or n > 4096:
+        raise ValueError(f"{ENV_THREADS} = {text!r}: expected a whole number in [1, 4096]")
+    return n
+
+
 def threads() -> int:
-    """Threads one call uses: the cores this process may run on, shared by its CPU devices."""
+    """Threads one call uses: ``$QCM_JAX_THREADS`` if set, else the cores this process may run
+    on (its CPU affinity, which schedulers such as SLURM set) shared by its CPU devices."""
+    n = _threads_from_env()
+    if n is not None:
+        return n
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux

@@ -338,3 +338,11 @@ def test_kernel_flag_lasts_one_command(world, monkeypatch):
     monkeypatch.delenv("QCM_JAX_KERNEL", raising=False)
     assert cli.main(BASE["simulate"] + ["--kernel", "scan"]) == 0
     assert "QCM_JAX_KERNEL" not in os.environ
+
+
+def test_a_bad_thread_count_is_one_line(world, capsys, monkeypatch):
+    monkeypatch.setenv("QCM_JAX_THREADS", "many")
+    assert cli.main(BASE["simulate"] + ["--kernel", "scan", "--out", "new"]) == 2
+    captured = capsys.readouterr()
+    _check_one_error_line(2, captured.out, captured.err)
+    assert "QCM_JAX_THREADS = 'many'" in captured.err

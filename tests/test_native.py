@@ -1,6 +1,7 @@
 """The compiled CPU kernel (qcm_jax.native) against the lax.scan kernel, and its plumbing."""
 
 import functools
+import os
 import shutil
 
 import jax
@@ -185,3 +186,14 @@ def test_a_failed_build_is_not_retried(monkeypatch):
         with pytest.raises(native.NativeError, match="no C"):
             native._library(99, 3, 0x1)
     assert len(calls) == 1
+
+
+def test_thread_count_from_the_environment(monkeypatch):
+    monkeypatch.setenv(native.ENV_THREADS, "3")
+    assert native.threads() == 3
+    for bad in ("0", "two", "-1", "1.5"):
+        monkeypatch.setenv(native.ENV_THREADS, bad)
+        with pytest.raises(ValueError, match=f"QCM_JAX_THREADS = '{bad}'"):
+            native.check_environment()
+    monkeypatch.delenv(native.ENV_THREADS)
+    assert 1 <= native.threads() <= (os.cpu_count() or 1)

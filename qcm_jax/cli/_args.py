@@ -238,10 +238,10 @@ def _runtime_flags(args) -> tuple:
     kernel = getattr(args, "kernel", None)
     if kernel is not None and kernel not in native.KERNELS:
         raise UsageError(f"--kernel = {kernel!r}: expected one of {', '.join(native.KERNELS)}")
-    env = os.environ.get(native.ENV_KERNEL)
-    if kernel is None and env and env not in native.KERNELS:
-        raise UsageError(f"{native.ENV_KERNEL} = {env!r}: expected one of "
-                         f"{', '.join(native.KERNELS)}")
+    if kernel is None:
+        native.check_environment()
+    else:
+        native._threads_from_env()
     return n_proc, pid, coordinator, devices
 
 
