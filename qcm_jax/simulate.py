@@ -508,13 +508,15 @@ def _chunk_shape(n_roads: int, n_designs: int, max_batch: int, per_device: int):
     Every padded road or design is a whole simulation of wasted work, so roads are padded
     only to the 2 that determinism needs (10 seeds padded to 16 once cost 38 % of the time),
     and a grid too big for one chunk is cut into equal chunks. Designs that all fit in one
-    chunk are padded to a power of two, so that batches of nearby sizes share one compilation
-    (which costs more than a few padded designs). Designs come in whole ``per_device`` lanes.
+    chunk are rounded up to one of 16 sizes per octave (≤ 12.5 % padding; a power of two, as
+    before, wasted up to 50 %, e.g. 300 designs ran as 512), so that batches of nearby sizes
+    still share one compilation. Designs come in whole ``per_device`` lanes.
     """
     road_chunk = max(2, _equal_part(n_roads, max(1, max_batch // per_device)))
     design_cap = max(per_device, max_batch // road_chunk // per_device * per_device)
     if n_designs <= design_cap:
-        design_chunk = min(max(per_device, _next_pow2(n_designs)), design_cap)
+        step = max(per_device, _next_pow2(n_designs) // 16)
+        design_chunk = min(-(-n_designs // step) * step, design_cap)
     else:
         design_chunk = _equal_part(n_designs, design_cap)
     return road_chunk, -(-design_chunk // per_device) * per_device

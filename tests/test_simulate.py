@@ -219,7 +219,8 @@ def test_float64_needs_x64(monkeypatch):
 
 
 @pytest.mark.parametrize("n_roads, n_designs", [(1, 1), (10, 10_000), (10, 1_000), (8, 4096),
-                                                (1000, 1), (257, 3), (3, 48_000), (32, 1005)])
+                                                (1000, 1), (257, 3), (3, 48_000), (32, 1005),
+                                                (10, 300), (2, 257), (4, 4097)])
 @pytest.mark.parametrize("per_device", [16, 32])
 def test_chunks_are_whole_lanes_with_little_padding(n_roads, n_designs, per_device):
     max_batch = 4096 * per_device // 16
@@ -228,7 +229,8 @@ def test_chunks_are_whole_lanes_with_little_padding(n_roads, n_designs, per_devi
     assert roads * designs <= max_batch
     n_chunks = -(-n_roads // roads) * -(-n_designs // designs)
     padded = n_chunks * roads * designs
-    # Beyond what lanes and the 2-road minimum force, at most one power-of-two doubling of a
-    # single chunk, or a few percent when the grid needs several chunks.
+    # Beyond what lanes and the 2-road minimum force, at most 1/16 of an octave on a single
+    # chunk, or a few percent when the grid needs several chunks.
     least = max(2, n_roads) * -(-n_designs // per_device) * per_device
-    assert padded <= (2 * least if n_chunks == 1 else 1.06 * least + roads * per_device)
+    assert padded <= (1.125 * least + roads * per_device if n_chunks == 1
+                      else 1.06 * least + roads * per_device)
