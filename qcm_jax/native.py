@@ -2,9 +2,10 @@
 
 XLA:CPU compiles :func:`qcm_jax.simulate.batch_metrics`'s ``lax.scan`` body into one loop per
 carried array, so every time step reloads the whole state and every per-design coefficient
-(measured: ~7 % of the CPU's FMA peak). ``csrc/recurrence.cc`` runs the same recurrence with
+(measured: ~8 % of the CPU's FMA peak). ``csrc/recurrence.cc`` runs the same recurrence with
 the state of one SIMD vector of designs × 2 roads held in registers through all time steps, on
-every core (~3× faster on one core, bit-identical results; benchmarks/README.md).
+every core (~4× faster on one core, 6–7× with a thread per core on the 2-core test machine,
+about half the FMA peak; bit-identical results; benchmarks/README.md).
 
 The library is compiled once per system shape (states, outputs, nonzero pattern of C) with the
 machine's C++ compiler (``$CXX``, else ``c++``/``g++``/``clang++``) against the FFI headers that
@@ -79,6 +80,8 @@ def available(platform_name: str | None = None) -> tuple[bool, str]:
 def _unavailable(platform_name: str) -> str | None:
     if platform_name != "cpu":
         return f"backend is {platform_name}, the native kernel is CPU only"
+    if not hasattr(jax, "ffi") or not hasattr(jax.ffi, "include_dir"):
+        return f"jax {jax.__version__} has no jax.ffi (it needs a newer jax)"
     try:
         _library(4, 3, 0x51F)  # the unweighted quarter car: every shape builds the same way
     except NativeError as err:
