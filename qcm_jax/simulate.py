@@ -1,4 +1,4 @@
-"""The batched time-domain simulator: one ``lax.scan`` over time for every simulation at once.
+"""The batched time-domain simulator: one pass over time for every simulation at once.
 
 A batch is a grid of road seeds × designs at one speed. Every design driven over a road shares
 that road's samples; the state of each simulation is its own. The scan carries the state and
@@ -13,6 +13,11 @@ component at trace time, so XLA sees plain fused elementwise arithmetic rather t
 The FOH recurrence x_{k+1} = A_d x_k + B_0 u_k + B_1 u_{k+1} (see :mod:`qcm_jax.discretize`)
 is run in the shifted state ξ_k = x_k − B_1 u_k, for which ξ_{k+1} = A_d ξ_k + (A_d B_1 + B_0) u_k
 and y_k = C ξ_k + (C B_1 + D) u_k: one input sample per step, the same arithmetic.
+
+On a CPU the same recurrence normally runs as the compiled custom call of :mod:`qcm_jax.native`
+(``_native_statistics``: state in registers, a thread per core, ~6× faster), which performs
+these operations in this order and so gives bit-identical results; the scan below
+(``_scan_statistics``) runs on other backends, without a C++ compiler, and for derivatives.
 """
 
 from __future__ import annotations
