@@ -45,6 +45,7 @@ ENV_THREADS = "QCM_JAX_THREADS"
 ROADS = 2  # roads advanced together per design vector (1 and 2 measured equal, 3–5 slower)
 _SOURCE = Path(__file__).with_name("csrc") / "recurrence.cc"
 _FLAGS = ("-O3", "-std=c++17", "-shared", "-fPIC", "-w")
+_FAILED: dict = {}  # build failures by defines, remembered: a missing compiler is looked for once
 
 
 class NativeError(RuntimeError):
@@ -88,8 +89,6 @@ def _unavailable(platform_name: str) -> str | None:
         return str(err)
     return None
 
-
-_FAILED: dict = {}  # build failures, remembered: a missing compiler is looked for once
 
 
 def check_environment() -> None:

@@ -350,15 +350,15 @@ def _native_packed(pack, roads, static):
 
 @_native_packed.defjvp
 def _native_packed_jvp(static, primals, tangents):
-    """Derivatives of the same arithmetic, through the ``lax.scan`` kernel."""
+    """Values and derivatives of the same arithmetic, through the ``lax.scan`` kernel (its
+    values equal the native kernel's bit for bit, so they are not computed a second time)."""
     n, m, mask, n_settle, f_static = static
 
     def scan(pack, roads):
         sums, fmax, lift = _scan_statistics(_unpack(pack, n, m, mask), roads, n_settle, f_static)
         return jnp.stack([*sums, fmax, lift])
 
-    _, tangent = jax.jvp(scan, primals, tangents)
-    return _native_packed(*primals, static), tangent
+    return jax.jvp(scan, primals, tangents)
 
 
 def settle_steps(scenario: Scenario) -> int:
