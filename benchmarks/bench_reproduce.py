@@ -159,7 +159,10 @@ def main(argv=None) -> dict:
     if not args.no_stages:  # cold too, with its own empty cache: where the cold minute goes
         with tempfile.TemporaryDirectory(prefix="qcm-jax-cache-") as cache:
             res["stages_cold"] = run_stages(extra, C.persistent_cache_env(cache), args.timeout)
-    res["no_cache"] = run_once(extra, C.no_cache_env(), args.timeout)
+    # No cache at all: JAX's variables unset and the CLI's own cache (~/.cache/qcm_jax/xla,
+    # which earlier runs fill) switched off too.
+    res["no_cache"] = run_once(extra, {**C.no_cache_env(), "QCM_JAX_CACHE_DIR": "off"},
+                               args.timeout)
     res["cold_target_met"] = res["cold"]["wall_s"] <= TARGET_COLD_S
     res["warm_over_cold"] = res["warm"]["wall_s"] / res["cold"]["wall_s"]
     res["benchmark_wall_s"] = time.perf_counter() - t_all
