@@ -1,0 +1,113 @@
+"""``io.write_csv`` formats a column at a time; its bytes must be those of the plain writer it
+replaced: ``csv.writer`` fed one row at a time, each cell formatted on its own."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+from qcm_jax import io
+
+
+def _reference_cell(value, float_format: str) -> str:
+    if isinstance(value, np.generic):
+        value = value.item()
+    if value is None:
+        return ""
+    if isinstance(value, (bool, int)):
+        return str(value)
+    if isinstance(value, float):
+        return float_format % value
+    return str(value)
+
+
+def _reference_csv(path, header, rows, float_format="%.10g") -> None:
+    with open(path, "w", encoding="utf-8", newline="") as handle:
+        out = csv.writer(handle, lineterminator="\n")
+        out.writerow(header)
+        for row in rows:
+            out.writerow([_reference_cell(v, float_format) for v in row])
+
+
+def _reference_columns(path, columns, float_format="%.10g") -> None:
+    cols = [np.asarray(v).tolist() for v in columns.values()]
+    _reference_csv(path, [str(k) for k in columns], [list(r) for r in zip(*cols)], float_format)
+
+
+_WORDS = ["ok", "", "a,b", 'say "hi"', "line\nbreak", "cr\rhere", " lead", "nul\0", "é ü",
+          "nan", "-0", ",", '"', "True"]
+
+
+def _random_columns(rng, n: int) -> dict:
+    floats = rng.standard_normal(n) * 10.0 ** rng.integers(-30, 30, n)
+    special = rng.integers(0, 8, n)
+    floats[special == 0] = np.nan
+    floats[special == 1] = np.inf
+    floats[special == 2] = -np.inf
+    floats[special == 3] = -0.0
+    floats[special == 4] = 0.0
+    runs = np.repeat(rng.choice([0.0, -0.0, np.nan, 1.5, 1e300], n // 7 + 1), 7)[:n]
+    return {
+        "f64": floats,
+        "f32": floats.astype(np.float32),
+        "f16": rng.standard_normal(n).astype(np.float16),
+        "runs": runs,
+        "const": np.full(n, 2.0),
+        "same": floats.copy(),  # equal to another column: formatted once, written twice
+        "i64": rng.integers(-(2**62), 2**62, n),
+        "u8": rng.integers(0, 255, n).astype(np.uint8),
+        "i_runs": np.repeat(np.arange(n // 10 + 1), 10)[:n],
+        "bool": rng.random(n) < 0.5,
+        "text": rng.choice(_WORDS, n),
+        "text_runs": np.repeat(rng.choice(_WORDS, n // 9 + 1), 9)[:n],
+        "obj": np.array([None if i % 3 == 0 else (i if i % 3 == 1 else 0.1 * i)
+                         for i in range(n)], dtype=object),
+        "c128": rng.standard_normal(n) + 1j,
+        'odd "name", too': np.arange(n),
+    }
+
+
+@pytest.mark.parametrize("n", [0, 1, 5, 63, 64, 200, 1001])
+@pytest.mark.parametrize("float_format", ["%.10g", "%.17g", "%.3f", "%e", "%s", "%.2f,x"])
+def test_columns_byte_identical_to_row_writer(tmp_path, monkeypatch, n, float_format):
+    monkeypatch.setattr(io, "_CSV_BLOCK_ROWS", 97)  # several blocks, some runs cut across
+    columns = _random_columns(np.random.default_rng(n), n)
+    io.write_csv(tmp_path / "new.csv", columns, float_format=float_format)
+    _reference_columns(tmp_path / "ref.csv", columns, float_format)
+    assert (tmp_path / "new.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()
+
+
+@pytest.mark.parametrize("values", [["", "a", ""], [np.nan, -0.0], [1, 2], []])
+def test_single_column_byte_identical(tmp_path, values):
+    # The csv module writes a row of one empty cell as '""'.
+    for name in ("x", ""):
+        io.write_csv(tmp_path / "new.csv", {name: np.asarray(values)})
+        _reference_columns(tmp_path / "ref.csv", {name: np.asarray(values)})
+        assert (tmp_path / "new.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()
+
+
+def test_rows_byte_identical(tmp_path, monkeypatch):
+    monkeypatch.setattr(io, "_CSV_BLOCK_ROWS", 3)
+    rows = [{"a": 1.5, "b": "x,y"}, {"b": None, "c": np.float32(0.1)}, {"a": np.nan},
+            {"c": True, "a": np.int64(7)}, {}, {"d": 'q"', "a": -0.0}, {"a": float("inf")}]
+    io.write_csv(tmp_path / "new.csv", rows)
+    header = []
+    for row in rows:
+        header += [k for k in row if k not in header]
+    _reference_csv(tmp_path / "ref.csv", header, [[r.get(h) for h in header] for r in rows])
+    assert (tmp_path / "new.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()
+
+
+@pytest.mark.parametrize("rows", [[], [{}], [{}, {}, {}]])
+def test_rows_without_cells(tmp_path, rows):
+    io.write_csv(tmp_path / "new.csv", rows)
+    _reference_csv(tmp_path / "ref.csv", [], [[] for _ in rows])
+    assert (tmp_path / "new.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()
+
+
+def test_no_columns(tmp_path):
+    io.write_csv(tmp_path / "new.csv", {})
+    _reference_csv(tmp_path / "ref.csv", [], [])
+    assert (tmp_path / "new.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()
