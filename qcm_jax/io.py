@@ -395,10 +395,13 @@ def _check_plain_arrays(arrays: Mapping[str, Any], what: str) -> dict[str, np.nd
 
 def _write_npz_members(handle: IO[bytes], arrays: Mapping[str, np.ndarray]) -> None:
     # The same layout as np.savez (one .npy per member, stored), written without pickle and
-    # without np.savez's reserved keyword names, so any array name is allowed.
+    # without np.savez's reserved keyword names, so any array name is allowed. Members carry a
+    # fixed time stamp (zip's earliest), so the same arrays always give the same bytes.
     with zipfile.ZipFile(handle, mode="w", compression=zipfile.ZIP_STORED) as zf:
         for name, arr in arrays.items():
-            with zf.open(name + ".npy", mode="w", force_zip64=True) as member:
+            info = zipfile.ZipInfo(name + ".npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.external_attr = 0o600 << 16  # what ZipFile.open gives a member it names
+            with zf.open(info, mode="w", force_zip64=True) as member:
                 np.lib.format.write_array(member, np.asanyarray(arr), allow_pickle=False)
 
 

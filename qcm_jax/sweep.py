@@ -4,25 +4,38 @@ A sweep is the full grid speed × road K × road seed × f_ns × ξ_s. Each (spe
 batched call of :func:`qcm_jax.simulate.simulate` (designs × seeds at once, chunked to bound
 memory); the result keeps every per-seed value with named axes, so statistics can be taken
 over the seeds and checked against them.
+
+A long sweep survives a kill: with ``checkpoint=FOLDER`` the grid runs block by block (a range
+of designs × a range of seeds of one cell) and each finished block is saved on its own,
+checksummed (:func:`qcm_jax.io.save_checkpoint`); ``resume=True`` loads the blocks found there
+and computes only the others. A simulation's result does not depend on the batch it is in, so
+the resumed result is bit-identical to an uninterrupted run's.
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
 import warnings
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
-from qcm_jax import criteria
-from qcm_jax.simulate import STATUS_OK, Scenario, simulate, validate_scenario
+from qcm_jax import criteria, io
+from qcm_jax.simulate import STATUS_OK, Scenario, n_steps, simulate, validate_scenario
 from qcm_jax.vehicle import stiffness_damping, validate_design
 
 __all__ = [
+    "CHECKPOINT_DIR",
     "METRICS",
     "STATISTICS",
     "SweepResult",
     "check_grid_size",
     "from_npz_arrays",
+    "plan_blocks",
+    "read_checkpoint_header",
+    "remove_checkpoint",
     "run_sweep",
     "summarize",
     "summary_columns",
@@ -33,6 +46,10 @@ DIMS = ("speed", "road_k", "seed", "f_ns", "xi")
 METRICS = ("acc_rms", "fdyn_rms", "travel_rms", "fdyn_max", "liftoff_fraction")
 STATISTICS = ("mean", "std", "p05", "p50", "p95")
 MAX_RESULT_BYTES = 4 * 1024**3  # per-seed results kept in memory
+CHECKPOINT_DIR = "checkpoint"  # inside a sweep's output folder, removed when it is finished
+_HEADER = "sweep.npz"  # the run's identity; the blocks are block_NNNNNN.npz beside it
+_KIND = "qcm_jax sweep checkpoint v1"
+STEPS_PER_BLOCK = 2**34  # simulation steps between two checkpoints (~5 s of 2 CPU cores)
 
 
 class SweepResult(NamedTuple):
@@ -89,6 +106,10 @@ def run_sweep(
     max_batch: int | None = None,
     devices=None,
     on_chunk=None,
+    checkpoint=None,
+    resume: bool = False,
+    block_size: int | None = None,
+    info=None,
 ) -> SweepResult:
     """Simulate the grid speeds × road_ks × seeds × fn_hz × xi.
 
@@ -100,9 +121,20 @@ def run_sweep(
         seeds: ``(n_seed,)`` road seeds.
         speeds: ``(n_speed,)`` m/s. road_ks: ``(n_k,)`` eq. 15 K values.
         method, dtype, max_batch, on_chunk, devices: as :func:`qcm_jax.simulate.simulate`.
+        checkpoint: a folder to save each finished block in (created; see the module's
+            docstring), or None.
+        resume: load the blocks already in ``checkpoint`` instead of computing them; the
+            checkpoint must be of these very inputs, by this qcm_jax version.
+        block_size: simulations per block (default: about :data:`STEPS_PER_BLOCK` time steps'
+            worth). The result does not depend on it.
+        info: JSON-able dict kept in the checkpoint's header (the CLI keeps its settings there).
 
     Returns:
         :class:`SweepResult`.
+
+    Raises:
+        ValueError: bad inputs, or (``resume``) a checkpoint of other inputs, of another
+            version, or missing, truncated or corrupt (:class:`qcm_jax.io.CheckpointError`).
     """
     from qcm_jax.road import road_k
 
@@ -135,18 +167,165 @@ def run_sweep(
     shape = (speeds.size, road_ks.size, seeds.size, fn_hz.size, xi.size)
     values = {m: np.empty(shape, np.float64) for m in METRICS}
     status = np.empty(shape, np.int32)
-    for idx, cell in enumerate(cells):
-        i, j = divmod(idx, road_ks.size)
-        m = simulate(cell, k_s.ravel(), b_s.ravel(), seeds, method=method, dtype=dtype,
-                     max_batch=max_batch, on_chunk=on_chunk, validate=False,
-                     devices=devices)
-        st = np.asarray(m.status).reshape(shape[2:])
-        status[i, j] = st
+    # (cell, seed, design) views of the same memory, filled block by block
+    flat = {m: v.reshape(len(cells), seeds.size, F.size) for m, v in values.items()}
+    flat_status = status.reshape(len(cells), seeds.size, F.size)
+    if block_size is None:
+        block_size = max(1, STEPS_PER_BLOCK // max(n_steps(c) for c in cells))
+    blocks = plan_blocks(len(cells), F.size, seeds.size, block_size)
+    saved = None
+    if checkpoint is not None:
+        inputs = {"scenario": scenario, "fn": fn_hz, "xi": xi, "seeds": seeds, "speeds": speeds,
+                  "road_ks": road_ks, "method": method, "dtype": np.dtype(dtype).name,
+                  "blocks": blocks}
+        saved = _Checkpoint(Path(checkpoint), _fingerprint(inputs), len(blocks))
+        if resume:
+            saved.check_header()
+        else:
+            saved.start(block_size, info)
+    k_flat, b_flat = k_s.ravel(), b_s.ravel()
+    for number, (c, d0, d1, s0, s1) in enumerate(blocks):
+        arrays = None if saved is None or not resume else saved.load_block(
+            number, (s1 - s0, d1 - d0))
+        if arrays is None:
+            m = simulate(cells[c], k_flat[d0:d1], b_flat[d0:d1], seeds[s0:s1], method=method,
+                         dtype=dtype, max_batch=max_batch, on_chunk=on_chunk, validate=False,
+                         devices=devices)
+            st = np.asarray(m.status, np.int32)
+            arrays = {"status": st}
+            for name in METRICS:
+                arr = np.asarray(getattr(m, name), np.float64)
+                arrays[name] = np.where(st == STATUS_OK, arr, np.nan)
+            if saved is not None:
+                saved.save_block(number, arrays)
+        elif on_chunk is not None:
+            on_chunk((d1 - d0) * (s1 - s0))  # done before the kill: counts as done
+        flat_status[c, s0:s1, d0:d1] = arrays["status"]
         for name in METRICS:
-            arr = np.asarray(getattr(m, name), np.float64).reshape(shape[2:])
-            values[name][i, j] = np.where(st == STATUS_OK, arr, np.nan)
+            flat[name][c, s0:s1, d0:d1] = arrays[name]
     coords = {"speed": speeds, "road_k": road_ks, "seed": seeds, "f_ns": fn_hz, "xi": xi}
     return SweepResult(DIMS, coords, values, status, k_s, b_s, scenario.vehicle.static_load)
+
+
+def plan_blocks(n_cells: int, n_designs: int, n_seeds: int, block_size: int) -> list:
+    """The blocks a sweep runs (and checkpoints) one at a time, in order.
+
+    Returns:
+        ``[(cell, design_start, design_stop, seed_start, seed_stop), ...]``: each block holds at
+        most ``block_size`` simulations (at least one), a range of seeds of a range of designs
+        of one (speed, K) cell.
+    """
+    if int(block_size) != block_size or block_size < 1:
+        raise ValueError(f"block_size = {block_size!r}: must be a whole number ≥ 1")
+    seeds_per = min(n_seeds, int(block_size))
+    designs_per = max(1, int(block_size) // seeds_per)
+    return [(c, d, min(d + designs_per, n_designs), s, min(s + seeds_per, n_seeds))
+            for c in range(n_cells) for d in range(0, n_designs, designs_per)
+            for s in range(0, n_seeds, seeds_per)]
+
+
+def _fingerprint(inputs: dict) -> str:
+    """SHA-256 of everything a sweep's numbers depend on (floats exactly, arrays by bytes)."""
+    digest = hashlib.sha256(_KIND.encode())
+    for name in sorted(inputs):
+        value = inputs[name]
+        digest.update(name.encode() + b"\0")
+        if isinstance(value, np.ndarray):
+            digest.update(f"{value.dtype.str}{value.shape}".encode() + value.tobytes())
+        else:
+            digest.update(repr(value).encode())  # NamedTuples of floats: exact reprs
+        digest.update(b"\0")
+    return digest.hexdigest()
+
+
+def _version() -> dict:
+    # The version and the commit: another build may round differently in the last bits.
+    return {"qcm_jax_version": io._project_version(), "git_commit": io._git_state()["commit"]}
+
+
+def read_checkpoint_header(folder) -> dict:
+    """The header of the sweep checkpoint in ``folder`` (its ``info`` holds what the run was
+    given), checked to be a sweep checkpoint written by this qcm_jax version.
+
+    Raises:
+        qcm_jax.io.CheckpointError: no checkpoint, a corrupt one, or one of another version.
+    """
+    path = Path(folder) / _HEADER
+    _arrays, meta = io.load_checkpoint(path)
+    if meta.get("kind") != _KIND:
+        raise io.CheckpointError(f"{path}: not a sweep checkpoint")
+    made, this = {k: meta.get(k) for k in _version()}, _version()
+    if made != this:
+        def text(v):
+            return f"{v['qcm_jax_version']} (commit {(v['git_commit'] or 'unknown')[:12]})"
+        raise io.CheckpointError(f"{path}: made by qcm-jax {text(made)}, this is {text(this)}; "
+                                 "its blocks may differ in the last bits: start a new sweep")
+    return meta
+
+
+def remove_checkpoint(folder) -> None:
+    """Delete a sweep checkpoint (its header and blocks, then the folder if it is empty)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return
+    for path in folder.iterdir():
+        if path.name == _HEADER or (path.name.startswith("block_")
+                                    and path.suffix == ".npz"):
+            path.unlink(missing_ok=True)
+    _remove_temporaries(folder)
+    try:
+        folder.rmdir()
+    except OSError:
+        pass  # someone else's file in it: leave the folder
+
+
+def _remove_temporaries(folder: Path) -> None:
+    # atomic_write's temporary files (".NAME.XXXX.SUFFIX.tmp") left by a kill mid-write
+    for path in folder.glob(".*.tmp"):
+        path.unlink(missing_ok=True)
+
+
+class _Checkpoint:
+    """A sweep's checkpoint folder: the header (identity of the run) and one file per block."""
+
+    def __init__(self, folder: Path, fingerprint: str, n_blocks: int):
+        self.folder, self.fingerprint, self.n_blocks = folder, fingerprint, n_blocks
+
+    def _block_path(self, number: int) -> Path:
+        return self.folder / f"block_{number:06d}.npz"
+
+    def start(self, block_size: int, info) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        remove_checkpoint(self.folder)  # another run's blocks must not be taken for ours
+        self.folder.mkdir(parents=True, exist_ok=True)
+        io.save_checkpoint(self.folder / _HEADER, {}, {
+            "kind": _KIND, **_version(), "fingerprint": self.fingerprint,
+            "n_blocks": self.n_blocks, "block_size": int(block_size),
+            "info": {} if info is None else info})
+
+    def check_header(self) -> None:
+        meta = read_checkpoint_header(self.folder)
+        if meta.get("fingerprint") != self.fingerprint:
+            raise io.CheckpointError(
+                f"{self.folder / _HEADER}: the checkpoint is of another sweep (its scenario, "
+                "grid, seeds, method, precision or blocks differ)")
+        _remove_temporaries(self.folder)
+
+    def save_block(self, number: int, arrays: dict) -> None:
+        io.save_checkpoint(self._block_path(number), arrays,
+                           {"fingerprint": self.fingerprint, "block": number})
+
+    def load_block(self, number: int, shape: tuple) -> dict | None:
+        """The block's arrays, or None when it was not finished before the kill."""
+        path = self._block_path(number)
+        if not os.path.exists(path):
+            return None
+        arrays, meta = io.load_checkpoint(path)
+        names = {"status", *METRICS}
+        if (meta.get("fingerprint") != self.fingerprint or meta.get("block") != number
+                or set(arrays) != names or any(a.shape != shape for a in arrays.values())):
+            raise io.CheckpointError(f"{path}: not a block of this sweep's checkpoint")
+        return arrays
 
 
 def summarize(values: np.ndarray, axis: int = 2) -> dict:
