@@ -22,14 +22,19 @@ without CPU pinning). Neither changes a single bit of the results.
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import functools
 import hashlib
 import os
 import platform
+import shlex
 import shutil
+import signal
+import stat
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 
 import jax
@@ -44,7 +49,13 @@ ENV_DIR = "QCM_JAX_NATIVE_DIR"
 ENV_THREADS = "QCM_JAX_THREADS"
 ROADS = 2  # roads advanced together per design vector (1 and 2 measured equal, 3–5 slower)
 _SOURCE = Path(__file__).with_name("csrc") / "recurrence.cc"
-_FLAGS = ("-O3", "-std=c++17", "-shared", "-fPIC", "-w")
+# -ffp-contract=fast: the lax.scan kernel's `s + a * x` is fused into one FMA by XLA:CPU (its
+# LLVM backend allows FP-op fusion), and bit-identity needs the same rounding here. Compilers
+# differ in their default (g++: fast for C++; clang, Apple's too: on, within one expression
+# only), so it is pinned. Measured with g++ 12 on the test machine: with =fast every
+# native-vs-scan test in tests/test_native.py is bit-identical, with =off 4 of them are not.
+_FLAGS = ("-O3", "-std=c++17", "-shared", "-fPIC", "-w", "-ffp-contract=fast")
+BUILD_TIMEOUT_S = 60.0  # all attempts together; a build takes ~3 s, a hung compiler forever
 _FAILED: dict = {}  # build failures by defines, remembered: a missing compiler is looked for once
 
 
@@ -172,14 +183,28 @@ def _library(n_states: int, n_outputs: int, c_mask: int) -> tuple[str, str]:
     return names
 
 
-def _compiler() -> str:
-    for name in (os.environ.get("CXX"), "c++", "g++", "clang++"):
-        if name and shutil.which(name):
-            return shutil.which(name)
+def _compiler() -> tuple[str, ...]:
+    """The compiler's command: ``$CXX`` split as a shell would (``ccache g++`` is a program
+    and its first argument), else the first of ``c++``, ``g++``, ``clang++`` on the PATH."""
+    candidates = []
+    cxx = os.environ.get("CXX", "").strip()
+    if cxx:
+        try:
+            candidates.append(tuple(shlex.split(cxx)))
+        except ValueError:  # unbalanced quotes: not a command we can run
+            pass
+    candidates += [(name,) for name in ("c++", "g++", "clang++")]
+    for program, *rest in filter(None, candidates):
+        found = shutil.which(program)
+        if found:
+            return (found, *rest)
     raise NativeError("no C++ compiler found (set CXX, or install g++ or clang++)")
 
 
 def _cache_dir() -> Path:
+    """``$QCM_JAX_NATIVE_DIR``, else ``~/.cache/qcm_jax/native``; where neither is writable,
+    one private folder per user in the temporary folder (so that the next process finds the
+    library), and only where that cannot be trusted a new one removed when the process ends."""
     where = os.environ.get(ENV_DIR) or str(Path.home() / ".cache" / "qcm_jax" / "native")
     try:
         Path(where).mkdir(parents=True, exist_ok=True)
@@ -187,8 +212,55 @@ def _cache_dir() -> Path:
             return Path(where)
     except OSError:
         pass
-    # A private folder: a shared temporary one could hold someone else's library.
-    return Path(tempfile.mkdtemp(prefix="qcm_jax-native-"))
+    private = Path(tempfile.gettempdir()) / f"qcm_jax-native-{os.getuid()}"
+    try:
+        private.mkdir(mode=0o700, exist_ok=True)
+        if _is_private(private):
+            return private
+    except OSError:
+        pass
+    # A shared temporary folder could hold someone else's library: never load from one.
+    fresh = tempfile.mkdtemp(prefix="qcm_jax-native-")
+    atexit.register(shutil.rmtree, fresh, ignore_errors=True)  # a loaded library stays mapped
+    return Path(fresh)
+
+
+def _is_private(folder: Path) -> bool:
+    """A real folder (no link), ours, that nobody else may write into."""
+    info = folder.lstat()
+    return (stat.S_ISDIR(info.st_mode) and info.st_uid == os.getuid()
+            and not info.st_mode & (stat.S_IWGRP | stat.S_IWOTH))
+
+
+def _run_tool(cmd: list[str], timeout: float) -> tuple[int, str, str]:
+    """(exit status, stdout, stderr) of ``cmd``; the whole process group is killed when
+    ``timeout`` s pass (a compiler driver's own children included, which would otherwise keep
+    the pipes open), and ``subprocess.TimeoutExpired`` raised."""
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=max(timeout, 0.1))
+    except BaseException:  # the time-out, or Ctrl-C (which no longer reaches the group)
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except OSError:  # already gone
+            pass
+        proc.communicate()
+        raise
+    return proc.returncode, out, err
+
+
+@functools.lru_cache(maxsize=None)
+def _compiler_version(cxx: tuple[str, ...]) -> str:
+    """What ``cxx --version`` prints (part of the cache key: an upgraded compiler rebuilds)."""
+    try:
+        code, out, err = _run_tool([*cxx, "--version"], timeout=min(10.0, BUILD_TIMEOUT_S))
+    except subprocess.TimeoutExpired:
+        raise NativeError(f"{shlex.join(cxx)} --version did not answer (a hung compiler?)"
+                          ) from None
+    except OSError as err:
+        raise NativeError(f"cannot run {shlex.join(cxx)}: {err}") from None
+    return f"{code}\n{out}{err}"
 
 
 def _cpu_signature() -> str:
@@ -209,24 +281,29 @@ def _build(defines: tuple[str, ...]) -> Path:
     include = jax.ffi.include_dir()
     source = _SOURCE.read_bytes()
     key = hashlib.sha256(b"\0".join(
-        [source, cxx.encode(), " ".join(_FLAGS + defines).encode(), jaxlib.__version__.encode(),
+        [source, shlex.join(cxx).encode(), _compiler_version(cxx).encode(),
+         " ".join(_FLAGS + defines).encode(), jaxlib.__version__.encode(),
          _cpu_signature().encode()])).hexdigest()[:16]
     target = _cache_dir() / f"recurrence-{key}.so"
     if target.exists():
         return target
     tmp = target.with_name(f"{target.name}.{os.getpid()}.tmp")
     errors = []
+    deadline = time.monotonic() + BUILD_TIMEOUT_S
     for arch in (("-march=native",), ()):  # some compilers (older clang on ARM) lack it
-        cmd = [cxx, *_FLAGS, *arch, *defines, "-I", include, str(_SOURCE), "-o", str(tmp)]
+        cmd = [*cxx, *_FLAGS, *arch, *defines, "-I", include, str(_SOURCE), "-o", str(tmp)]
         try:
-            run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-        except (OSError, subprocess.TimeoutExpired) as err:
-            errors.append(str(err))
+            code, _out, err = _run_tool(cmd, timeout=deadline - time.monotonic())
+        except subprocess.TimeoutExpired:
+            errors.append(f"no result after {BUILD_TIMEOUT_S:g} s (gave up)")
+            break  # a hung compiler hangs again: do not wait a second time
+        except OSError as exc:
+            errors.append(str(exc))
             continue
-        if run.returncode == 0:
+        if code == 0:
             os.replace(tmp, target)  # atomic: concurrent builders never see a partial file
             return target
-        lines = run.stderr.strip().splitlines()
-        errors.append(lines[-1] if lines else f"exit status {run.returncode}")
+        lines = err.strip().splitlines()
+        errors.append(lines[-1] if lines else f"exit status {code}")
     tmp.unlink(missing_ok=True)
-    raise NativeError(f"building the native kernel with {cxx} failed: {errors[-1]}")
+    raise NativeError(f"building the native kernel with {shlex.join(cxx)} failed: {errors[-1]}")
