@@ -1,9 +1,17 @@
-"""NSGA-II: qcm_jax.nsga2 against pymoo on ZDT1-3 (hypervolume and time per generation).
+"""NSGA-II: qcm_jax.nsga2 against pymoo, a peer suite (hypervolume) and ZDT1-3 (speed).
 
-    python benchmarks/bench_nsga2.py --quick     # ~1 minute
-    python benchmarks/bench_nsga2.py             # full mode, ~10 minutes on 2 cores
+    python benchmarks/bench_nsga2.py --suite     # the peer suite only, ~10 minutes on 2 cores
+    python benchmarks/bench_nsga2.py --quick     # speed, ~1 minute
+    python benchmarks/bench_nsga2.py             # speed, full mode, ~5 minutes on 2 cores
 
-Writes benchmarks/results/nsga2.json and prints the tables. Hypervolume is the exact 2-D area
+The suite (`--suite`, writes benchmarks/results/nsga2_suite.json): the 13 problems of
+`nsga2._problems.SUITE` (ZDT1-4, ZDT6, DTLZ1-4 with 3 objectives, SRN, BNH, TNK, OSY), pop 100,
+each problem's generations for both, 5 seeds; ours in each mode of `--modes` ("default":
+`minimize` with its defaults; "pm": `mutation="polynomial"`, pymoo's operators; or any name of
+`nsga2.MUTATIONS`); pymoo's `NSGA2(pop_size=100)` in the same run. Hypervolume by moocore at
+the problem's reference point, of the final first front (ours `Result.f`, pymoo `res.F`).
+
+The speed modes write benchmarks/results/nsga2.json and print the tables. Hypervolume is the exact 2-D area
 at the reference point (1.1, 1.1) of each run's final first front (ours: `Result.f`; pymoo:
 `res.F`), computed by the same function for both (cross-checked against pymoo's HV indicator).
 Times: wall-clock per generation of a whole `minimize` call (initial population included),
@@ -204,13 +212,130 @@ def print_tables(results):
               + " |")
 
 
+def suite_hypervolume(f: np.ndarray, ref_point) -> float:
+    """moocore's exact hypervolume of a front (points not dominating ref_point add nothing)."""
+    import moocore
+
+    f = np.asarray(f, np.float64)
+    if f.size == 0:
+        return 0.0
+    return float(moocore.hypervolume(f, ref=np.asarray(ref_point, np.float64)))
+
+
+def run_suite_ours(problem, seed, mode, pop=100):
+    """One of our runs on a suite problem; returns (hypervolume, seconds)."""
+    kwargs = {} if mode == "default" else {"mutation": "polynomial" if mode == "pm" else mode}
+    start = time.perf_counter()
+    result = nsga2.minimize(problem.objective, problem.lower, problem.upper, pop_size=pop,
+                            n_generations=problem.n_generations, seed=seed,
+                            constraints=problem.constraints, **kwargs)
+    elapsed = time.perf_counter() - start
+    return suite_hypervolume(result.f, problem.ref_point), elapsed
+
+
+def run_suite_pymoo(problem, seed, pop=100):
+    """pymoo's NSGA-II with its defaults on the same problem; returns (hypervolume, seconds)."""
+    from pymoo.algorithms.moo.nsga2 import NSGA2
+    from pymoo.optimize import minimize
+    from pymoo.problems import get_problem
+
+    start = time.perf_counter()
+    res = minimize(get_problem(problem.pymoo_name, **problem.pymoo_kwargs), NSGA2(pop_size=pop),
+                   ("n_gen", problem.n_generations), seed=seed, verbose=False)
+    elapsed = time.perf_counter() - start
+    f = np.zeros((0, 2)) if res.F is None else np.atleast_2d(res.F)
+    feasible = res.CV is None or np.all(np.asarray(res.CV) <= 0)
+    return (suite_hypervolume(f, problem.ref_point) if feasible else 0.0), elapsed
+
+
+def pymoo_suite_hv(name, problem, seed, cache):
+    """pymoo's hypervolume for (problem, generations, seed), from `cache` (a dict) when there."""
+    import pymoo
+
+    key = f"{pymoo.__version__}/{name}/{problem.n_generations}/{seed}/{problem.ref_point}"
+    if key not in cache:
+        cache[key] = run_suite_pymoo(problem, seed)[0]
+    return cache[key]
+
+
+def run_suite(names, modes, n_seeds, cache=None):
+    """Per problem: pymoo's hypervolume per seed and ours per mode, with ratios to pymoo's mean.
+
+    `cache`: a dict of pymoo's results by (version, problem, generations, seed), filled here
+    (pymoo is deterministic per seed; re-running it only costs time).
+    """
+    cache = {} if cache is None else cache
+    rows = {}
+    for name in names:
+        problem = problems.SUITE[name]
+        pymoo_hv = [pymoo_suite_hv(name, problem, s, cache) for s in range(n_seeds)]
+        pymoo_mean = float(np.mean(pymoo_hv))
+        row = dict(n_generations=problem.n_generations, ref_point=list(problem.ref_point),
+                   pymoo=summary(pymoo_hv), ours={})
+        line = f"{name:6s} pymoo {pymoo_mean:.5g} (worst {min(pymoo_hv):.5g})"
+        for mode in modes:
+            hv = [run_suite_ours(problem, s, mode)[0] for s in range(n_seeds)]
+            ratio_mean = float(np.mean(hv)) / pymoo_mean if pymoo_mean > 0 else float("nan")
+            ratio_worst = float(np.min(hv)) / pymoo_mean if pymoo_mean > 0 else float("nan")
+            row["ours"][mode] = dict(hv=summary(hv), mean_ratio=ratio_mean,
+                                     worst_ratio=ratio_worst)
+            line += f" | {mode} {ratio_mean:.3f} (worst {ratio_worst:.3f})"
+        rows[name] = row
+        print(line, flush=True)
+    return rows
+
+
+def print_suite(rows, modes):
+    print("\n| problem | gens | pymoo HV mean (worst) | "
+          + " | ".join(f"{m}: mean / pymoo (worst / pymoo mean)" for m in modes) + " |")
+    print("|---|---:|---|" + "---|" * len(modes))
+    for name, row in rows.items():
+        cells = [f"{row['ours'][m]['mean_ratio']:.3f} ({row['ours'][m]['worst_ratio']:.3f})"
+                 for m in modes]
+        p = row["pymoo"]
+        print(f"| {name} | {row['n_generations']} | {p['mean']:.4g} ({min(p['values']):.4g}) | "
+              + " | ".join(cells) + " |")
+
+
+def main_suite(args):
+    import pymoo
+
+    names = args.problems.split(",") if args.problems else list(problems.SUITE)
+    modes = args.modes.split(",")
+    start = time.perf_counter()
+    cache_path = Path(args.pymoo_cache) if args.pymoo_cache else None
+    cache = json.loads(cache_path.read_text()) if cache_path and cache_path.exists() else {}
+    rows = run_suite(names, modes, args.seeds, cache)
+    if cache_path:
+        cache_path.write_text(json.dumps(cache, indent=1))
+    results = dict(cpu=cpu_name(), jax=jax.__version__, pymoo=pymoo.__version__,
+                   dtype="float32", pop=100, seeds=args.seeds, modes=modes,
+                   default_mutation=nsga2.DEFAULT_MUTATION, problems=rows,
+                   wall_s=time.perf_counter() - start,
+                   load_average=os.getloadavg()[0])
+    out = Path(args.out or Path(__file__).parent / "results" / "nsga2_suite.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(results, indent=2))
+    print_suite(rows, modes)
+    print(f"\nwall time {results['wall_s']:.0f} s; wrote {out}")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--quick", action="store_true", help="fewer seeds and generations")
     mode.add_argument("--full", action="store_true", help="the default")
-    parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "nsga2.json"))
+    mode.add_argument("--suite", action="store_true", help="the peer suite (hypervolume)")
+    parser.add_argument("--out", default=None)
+    parser.add_argument("--problems", default="", help="suite: comma-separated subset")
+    parser.add_argument("--modes", default="default,pm", help="suite: comma-separated modes")
+    parser.add_argument("--seeds", type=int, default=5, help="suite: seeds per problem")
+    parser.add_argument("--pymoo-cache", default="",
+                        help="suite: JSON file of pymoo's results to reuse and extend")
     args = parser.parse_args(argv)
+    if args.suite:
+        return main_suite(args)
+    args.out = args.out or str(Path(__file__).parent / "results" / "nsga2.json")
     config = QUICK if args.quick else FULL
     import pymoo
 

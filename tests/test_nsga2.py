@@ -49,20 +49,26 @@ def brute_ranks(f, cv=None, invalid=None):
 
 
 def brute_crowding(f, rank):
+    """pymoo's rule: a zero-span objective adds 0 (extremes too), fronts of <= 2 get +inf, / M."""
     f = np.where(np.isfinite(f), f, 0.0)
     distance = np.zeros(len(f))
     for r in np.unique(rank):
         members = np.flatnonzero(rank == r)
+        if len(members) <= 2:
+            distance[members] = np.inf
+            continue
         for m in range(f.shape[1]):
             values = f[members, m]
             order = members[np.argsort(values, kind="stable")]
             span = values.max() - values.min()
+            if span == 0:
+                continue
             for k, i in enumerate(order):
                 if k == 0 or k == len(order) - 1:
                     distance[i] = np.inf
-                elif span > 0:
+                else:
                     distance[i] += (f[order[k + 1], m] - f[order[k - 1], m]) / span
-    return distance
+    return distance / f.shape[1]
 
 
 def brute_hypervolume(points, ref):
@@ -215,11 +221,14 @@ def test_controlled_elitism_caps_the_first_front():
     assert np.min(crowding[kept_front]) >= np.sort(crowding[:120])[-35]
 
 
-def test_tournament_prefers_rank_then_crowding():
-    rank = jnp.array([0, 1, 0, 2])
+def test_tournament_prefers_dominance_then_crowding():
+    # Row 3 is dominated by every other row (and has the largest crowding): it can never win.
+    f = jnp.array([[0.0, 1.0], [1.0, 0.0], [0.5, 0.5], [2.0, 2.0]])
     crowding = jnp.array([1.0, 5.0, 2.0, 9.0])
-    winners = np.asarray(nsga2.binary_tournament(jax.random.key(0), rank, crowding))
-    # Every individual enters two tournaments; the worst-ranked one can never win.
+    winners = np.asarray(
+        nsga2.binary_tournament(jax.random.key(0), f, jnp.zeros(4), crowding)
+    )
+    # Every individual enters two tournaments.
     assert winners.shape == (4,)
     assert 3 not in winners
 

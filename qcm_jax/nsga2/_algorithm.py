@@ -55,6 +55,8 @@ class Options:
         crossover_eta: SBX distribution index (pymoo: 15).
         mutation_eta: polynomial-mutation distribution index (pymoo: 20).
         mutation_prob: probability of mutating each variable; None: min(0.5, 1 / n_var).
+        mutation_individual_prob: probability that an offspring is mutated at all (pymoo's
+            `PM(prob=0.9)`, its NSGA-II default: a tenth of the offspring skip mutation).
         sigma_init: initial Gaussian step, as a fraction of each variable's range.
         eliminate_duplicates: place offspring identical to another individual last.
     """
@@ -65,6 +67,7 @@ class Options:
     crossover_eta: float = 15.0
     mutation_eta: float = 20.0
     mutation_prob: float | None = None
+    mutation_individual_prob: float = 0.9
     sigma_init: float = 0.1
     eliminate_duplicates: bool = True
 
@@ -210,9 +213,10 @@ class _Draws(NamedTuple):
 
 
 def _bit_sizes(pop_size, n_var):
-    """Uniform words of one generation: tournament, mating, SBX, mutation (and first sample)."""
+    """Uniform words of one generation: tournament (two permutations and the tie coins),
+    mating, SBX, mutation (and first sample), which offspring mutate, survival ties."""
     half = pop_size // 2
-    return (2 * pop_size, half, half * n_var, pop_size * n_var)
+    return (3 * pop_size, half, half * n_var, pop_size * n_var, pop_size, 2 * pop_size)
 
 
 def _wrap(key_data):
@@ -238,12 +242,18 @@ def _step(state, args, draws: _Draws, *, objective, constraints, options):
     key_sigma = _wrap(draws.sigma_key)
     sizes = _bit_sizes(pop_size, n_var)
     bits = draws.bits
-    bits_select, bits_mating, bits_cross, bits_mutate = jnp.split(
+    bits_select, bits_mating, bits_cross, bits_mutate, bits_individual, bits_ties = jnp.split(
         bits, np.cumsum(sizes)[:-1].tolist()
     )
 
-    winners = tournament_from_bits(bits_select.reshape(2, pop_size), state.rank, state.crowding)
-    mate_1, mate_2 = winners[:half], winners[half:]
+    winners = tournament_from_bits(
+        bits_select.reshape(3, pop_size), state.f, state.violation, state.crowding
+    )
+    # Mating k pairs the winners of tournaments 2k and 2k + 1, as pymoo's TournamentSelection:
+    # their four competitors are consecutive in one permutation, so the two parents are
+    # distinct individuals (pairing tournaments k and k + half, from different permutations,
+    # mated an individual with itself in ~4 % of the matings, copies that survival discards).
+    mate_1, mate_2 = winners[0::2], winners[1::2]
     child_1, child_2 = sbx_from_bits(
         bits_mating,
         bits_cross.reshape(half, n_var),
@@ -254,7 +264,8 @@ def _step(state, args, draws: _Draws, *, objective, constraints, options):
         prob=options.crossover_prob,
         eta=options.crossover_eta,
     )
-    children = jnp.concatenate([child_1, child_2])
+    crossed = jnp.concatenate([child_1, child_2])
+    children = crossed
     bits_mutate = bits_mutate.reshape(pop_size, n_var)
     # Generation -1 -> 0 (inside `init`): the "offspring" are the uniform initial sample and
     # the placeholder parents (NaN objectives) all lose the survival.
@@ -284,6 +295,9 @@ def _step(state, args, draws: _Draws, *, objective, constraints, options):
             state.upper,
             prob_var=options.mutation_prob,
         )
+    # pymoo's Mutation.do: an offspring keeps its mutation with probability `prob` (0.9).
+    mutated = uniform_from_bits(bits_individual, state.x.dtype) < options.mutation_individual_prob
+    children = jnp.where(mutated[:, None], children, crossed)
     sample = state.lower + uniform_from_bits(bits_mutate, state.x.dtype) * (
         state.upper - state.lower
     )
@@ -311,7 +325,7 @@ def _step(state, args, draws: _Draws, *, objective, constraints, options):
         f_all, violation_all, excluded, n_stop, constraints is not None
     )
     eligible = ~excluded & jnp.all(jnp.isfinite(f_all), axis=1) & ~jnp.isnan(violation_all)
-    keep = survivors(rank, crowding, pop_size, options.pareto_fraction, eligible)
+    keep = survivors(rank, crowding, pop_size, options.pareto_fraction, eligible, bits_ties)
 
     sigma = sigma_all[keep]
     if options.mutation == "gaussian_one_fifth":

@@ -14,9 +14,11 @@ __all__ = ["crowding_distance"]
 def crowding_distance(f: jax.Array, rank: jax.Array) -> jax.Array:
     """Crowding distance of every row within its own front.
 
-    For each objective m, the members of a front are sorted by f_m (ties kept in row order);
-    the first and last get +inf, every other one adds (f_m[next] - f_m[prev]) / (max - min of
-    f_m over the front), or 0 when that span is 0. Not divided by M, as in the paper.
+    As pymoo's `calc_crowding_distance`: for each objective m, the members of a front are
+    sorted by f_m (ties kept in row order); the first and last get +inf, every other one
+    (f_m[next] - f_m[prev]) / (max - min of f_m over the front); an objective whose span over
+    the front is 0 adds 0 to every member, extremes included. The sum is divided by M (as
+    pymoo; the paper does not), and every member of a front of 1 or 2 rows gets +inf.
 
     Args:
         f: (N, M) objective values; non-finite entries are read as 0, so give their rows a
@@ -44,9 +46,11 @@ def crowding_distance(f: jax.Array, rank: jax.Array) -> jax.Array:
     span = (jnp.take_along_axis(v_sorted, last_position, axis=1)
             - jnp.take_along_axis(v_sorted, first_position, axis=1))
     gap = jnp.roll(v_sorted, -1, axis=1) - jnp.roll(v_sorted, 1, axis=1)
-    interior = jnp.where(span > 0, gap / jnp.where(span > 0, span, 1.0), 0.0)
-    contribution = jnp.where(is_first | is_last, jnp.inf, interior)
+    interior = gap / jnp.where(span > 0, span, 1.0)
+    contribution = jnp.where(span > 0, jnp.where(is_first | is_last, jnp.inf, interior), 0.0)
+    small_front = (last_position - first_position) < 2
+    contribution = jnp.where(small_front, jnp.inf, contribution)
     distance = jnp.zeros(n, f.dtype)
     for m in range(n_obj):  # objective by objective, as the sum is defined
         distance = distance.at[order[m]].add(contribution[m])
-    return distance
+    return distance / n_obj

@@ -137,8 +137,9 @@ def _validate(
     probe = jax.ShapeDtypeStruct((pop_size, lower_np.size), dtype)
     try:
         out = jax.eval_shape(lambda x: objective(x, *args), probe)
-    except Exception as error:  # report which argument failed, keep the cause
-        raise ValueError(f"objective failed on x of shape {probe.shape}: {error}") from error
+    except Exception as error:  # say which argument failed; its own type, not a ValueError
+        error.add_note(f"raised by the objective traced on x of shape {probe.shape}")
+        raise
     n_obj = _check_output("objective", out, pop_size, "n_obj")
     if n_obj < 2:
         raise ValueError(f"objective must return at least 2 objectives, got {n_obj}")
@@ -146,7 +147,8 @@ def _validate(
         try:
             out = jax.eval_shape(lambda x: constraints(x, *args), probe)
         except Exception as error:
-            raise ValueError(f"constraints failed on x of shape {probe.shape}: {error}") from error
+            error.add_note(f"raised by the constraints traced on x of shape {probe.shape}")
+            raise
         _check_output("constraints", out, pop_size, "n_con")
     if ref_point is not None:
         ref_np = np.asarray(ref_point, dtype=float)
@@ -194,6 +196,7 @@ def minimize(
     crossover_eta: float = 15.0,
     mutation_eta: float = 20.0,
     mutation_prob: float | None = None,
+    mutation_individual_prob: float = 0.9,
     sigma_init: float = 0.1,
     eliminate_duplicates: bool = True,
     dtype: Any = jnp.float32,
@@ -227,6 +230,8 @@ def minimize(
         crossover_prob, crossover_eta: SBX settings (pymoo's 0.9 and 15).
         mutation_eta: polynomial mutation's distribution index (pymoo's 20).
         mutation_prob: per-variable mutation probability; None: min(0.5, 1 / n_var).
+        mutation_individual_prob: probability that an offspring is mutated at all (pymoo's
+            NSGA-II: `PM(prob=0.9)`).
         sigma_init: initial Gaussian step as a fraction of each variable's range.
         eliminate_duplicates: place offspring identical (in x) to another individual last.
         dtype: float32 (default, whatever jax_enable_x64 says) or float64 (needs x64).
@@ -249,6 +254,7 @@ def minimize(
         crossover_eta=float(crossover_eta),
         mutation_eta=float(mutation_eta),
         mutation_prob=None if mutation_prob is None else float(mutation_prob),
+        mutation_individual_prob=float(mutation_individual_prob),
         sigma_init=float(sigma_init),
         eliminate_duplicates=bool(eliminate_duplicates),
     )

@@ -11,35 +11,60 @@ from ._order import PACKED_MAX, argsort_bits, lexsort
 __all__ = ["binary_tournament", "duplicate_rows", "survivors"]
 
 
-def binary_tournament(key: jax.Array, rank: jax.Array, crowding: jax.Array) -> jax.Array:
-    """Indices of N tournament winners on (rank, crowding) (Deb et al. 2002, sec. III-C).
+def binary_tournament(
+    key: jax.Array, f: jax.Array, violation: jax.Array, crowding: jax.Array
+) -> jax.Array:
+    """Indices of N tournament winners, pymoo's NSGA-II rule (`comp_by_dom_and_crowding`).
 
     As in pymoo, the competitors are two random permutations of the population laid end to
-    end, so every individual enters exactly two tournaments. Lower rank wins, then larger
-    crowding distance; a full tie goes to the first competitor (itself a random draw).
+    end, so every individual enters exactly two tournaments. Then, as pymoo's
+    `binary_tournament` (not the crowded-comparison operator of Deb et al. 2002, sec. III-C,
+    which compares front ranks):
+
+    * if either competitor is infeasible, the smaller violation wins, a tie at random;
+    * otherwise the one that Pareto-dominates the other wins (two members of different
+      fronts that do not dominate each other are not told apart by rank), else the larger
+      crowding distance, a tie (e.g. two extremes at +inf) at random.
+
+    Rows with a non-finite objective or a NaN violation count as infinitely violating.
 
     Args:
         key: PRNG key.
-        rank: (N,) int front index.
+        f: (N, M) objectives.
+        violation: (N,) constraint violation, 0 when feasible.
         crowding: (N,) crowding distance.
 
     Returns:
         (N,) int32 indices into the population.
     """
-    bits = jax.random.bits(key, (2, rank.shape[0]), jnp.uint32)
-    return tournament_from_bits(bits, rank, crowding)
+    bits = jax.random.bits(key, (3, f.shape[0]), jnp.uint32)
+    return tournament_from_bits(bits, f, violation, crowding)
 
 
-def tournament_from_bits(bits: jax.Array, rank: jax.Array, crowding: jax.Array) -> jax.Array:
-    """`binary_tournament` on pre-drawn (2, N) uint32 bits: each row sorts into a permutation.
+def tournament_from_bits(
+    bits: jax.Array, f: jax.Array, violation: jax.Array, crowding: jax.Array
+) -> jax.Array:
+    """`binary_tournament` on pre-drawn (3, N) uint32 bits.
 
-    Ties between equal sort keys keep index order, harmless at the key widths used (see
-    `argsort_bits`).
+    Rows 0 and 1 sort into the two permutations (ties between equal sort keys keep index
+    order, harmless at the key widths used, see `argsort_bits`); the top bit of row 2 is the
+    coin of tournament i's tie.
     """
-    n = rank.shape[0]
-    permutations = argsort_bits(bits)
+    n = f.shape[0]
+    permutations = argsort_bits(bits[:2])
     a, b = permutations.reshape(n, 2).T
-    a_wins = (rank[a] < rank[b]) | ((rank[a] == rank[b]) & (crowding[a] >= crowding[b]))
+    coin = (bits[2] >> 31) == 1
+    valid = jnp.all(jnp.isfinite(f), axis=1) & ~jnp.isnan(violation)
+    cv = jnp.where(valid, violation, jnp.inf)
+    cv_a, cv_b = cv[a], cv[b]
+    by_violation = jnp.where(cv_a == cv_b, coin, cv_a < cv_b)
+    f_a, f_b = f[a], f[b]
+    a_dominates = jnp.all(f_a <= f_b, axis=1) & jnp.any(f_a < f_b, axis=1)
+    b_dominates = jnp.all(f_b <= f_a, axis=1) & jnp.any(f_b < f_a, axis=1)
+    c_a, c_b = crowding[a], crowding[b]
+    by_crowding = jnp.where(c_a == c_b, coin, c_a > c_b)
+    by_dominance = a_dominates | (~b_dominates & by_crowding)
+    a_wins = jnp.where((cv_a > 0) | (cv_b > 0), by_violation, by_dominance)
     return jnp.where(a_wins, a, b).astype(jnp.int32)
 
 
@@ -86,11 +111,14 @@ def survivors(
     n_survive: int,
     pareto_fraction: float | None = None,
     eligible: jax.Array | None = None,
+    tie_bits: jax.Array | None = None,
 ) -> jax.Array:
     """Indices of the `n_survive` rows kept by elitist (mu + lambda) survival.
 
     Plain NSGA-II (pareto_fraction None): whole fronts in order of rank, the front that does
-    not fit cut by decreasing crowding distance.
+    not fit cut by decreasing crowding distance; rows of equal crowding (e.g. extremes at
+    +inf) in the order of `tie_bits`, a random order as pymoo's `randomized_argsort`
+    (None: row order).
 
     Controlled elitism (Deb & Goel 2001, as in MATLAB's gamultiobj `ParetoFraction`): front k
     may hold at most n_survive * p * (1 - p)**k rows (cumulative quotas rounded down), so the
@@ -105,12 +133,14 @@ def survivors(
         pareto_fraction: p in (0, 1], or None.
         eligible: (N,) bool, rows that may take a quota (not invalid, not duplicates);
             the others only fill places left at the end. None: all rows.
+        tie_bits: (N,) uint32 random words, or None.
 
     Returns:
         (n_survive,) int32 indices, best first.
     """
     n = rank.shape[0]
-    order = lexsort((-crowding, rank))
+    keys = (-crowding, rank) if tie_bits is None else (tie_bits, -crowding, rank)
+    order = lexsort(keys)
     if pareto_fraction is None:
         return order[:n_survive].astype(jnp.int32)
     # Position of each sorted row within its own front.

@@ -140,12 +140,16 @@ def polynomial_from_bits(bits, x, lower, upper, *, eta, prob_var):
     mutate = (r < prob_var) & (upper > lower)
     u = r / prob_var
     # pymoo's two branches are one formula: u <= 0.5 moves down with (u, delta to lower),
-    # u > 0.5 moves up with (1 - u, delta to upper) and the opposite sign.
+    # u > 0.5 moves up with (1 - u, delta to upper) and the opposite sign:
+    #   val = 2 v + (1 - 2 v) (1 - delta)^(eta + 1),  step = val^(1 / (eta + 1)) - 1.
+    # Written with log1p / expm1: near a bound (delta below float32's 6e-8) the direct form
+    # rounds 1 - delta to 1 and the step to 0, a floor pymoo meets only at float64's 1e-16;
+    # ZDT6's g = 1 + 9 mean(x)^(1/4) turns that floor into a 2-9 % loss of hypervolume.
     down = u <= 0.5
     v = jnp.where(down, u, 1.0 - u)
     delta = jnp.where(down, x - lower, upper - x) / span
-    val = 2.0 * v + (1.0 - 2.0 * v) * _power(1.0 - delta, eta + 1.0)
-    step = _power(val, 1.0 / (eta + 1.0)) - 1.0
+    one_minus_val = (1.0 - 2.0 * v) * -jnp.expm1((eta + 1.0) * jnp.log1p(-delta))
+    step = jnp.expm1(jnp.log1p(-one_minus_val) / (eta + 1.0))
     mutated = jnp.clip(x + jnp.where(down, step, -step) * span, lower, upper)
     return jnp.where(mutate, mutated, x)
 

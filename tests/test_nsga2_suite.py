@@ -1,0 +1,173 @@
+"""NSGA-II against pymoo 0.6: each piece pinned to pymoo's own function, and a fast peer subset.
+
+The pieces (crowding, tournament, survival, SBX, PM, the suite's problems) are compared with
+pymoo's functions on the same inputs; the whole runs (ours vs `pymoo.algorithms.moo.nsga2.NSGA2`
+on a few problems of `nsga2._problems.SUITE`) are the fast subset of
+`benchmarks/bench_nsga2.py --suite`.
+"""
+
+from __future__ import annotations
+
+import types
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from qcm_jax import nsga2
+from qcm_jax.nsga2 import _problems as problems
+from qcm_jax.nsga2._order import argsort_bits
+
+pymoo = pytest.importorskip("pymoo")
+moocore = pytest.importorskip("moocore")
+
+from pymoo.algorithms.moo.nsga2 import binary_tournament as pymoo_binary_tournament  # noqa: E402
+from pymoo.core.population import Population  # noqa: E402
+from pymoo.operators.survival.rank_and_crowding import RankAndCrowding  # noqa: E402
+from pymoo.operators.survival.rank_and_crowding.metrics import (  # noqa: E402
+    calc_crowding_distance,
+)
+from pymoo.problems import get_problem  # noqa: E402
+from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting  # noqa: E402
+
+
+def objective_sets(n_obj, seed):
+    """Random sets with value ties, a zero-span objective, and several fronts."""
+    rng = np.random.default_rng(seed)
+    plain = rng.random((60, n_obj))
+    ties = rng.integers(0, 5, (60, n_obj)).astype(float)
+    flat = rng.random((60, n_obj))
+    flat[:, 0] = 0.25  # every front has span 0 in objective 0
+    return [plain, ties, flat]
+
+
+@pytest.mark.parametrize("n_obj", [2, 3])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_crowding_equals_pymoo_per_front(n_obj, seed):
+    for f in objective_sets(n_obj, seed):
+        fronts = NonDominatedSorting().do(f)
+        rank = np.zeros(len(f), np.int32)
+        expected = np.zeros(len(f))
+        for k, front in enumerate(fronts):
+            front = np.sort(front)  # our row order within a front
+            rank[front] = k
+            expected[front] = (np.full(len(front), np.inf) if len(front) <= 2
+                               else calc_crowding_distance(f[front]))
+        ours = np.asarray(nsga2.crowding_distance(jnp.asarray(f, jnp.float32),
+                                                  jnp.asarray(rank)))
+        np.testing.assert_allclose(ours, expected, rtol=1e-5, atol=1e-6, err_msg=f"{f}")
+
+
+def test_tournament_equals_pymoo_binary_tournament():
+    """pymoo decides feasible pairs by Pareto dominance, not by rank: pinned on pairs where the
+    two rules disagree (different fronts, neither dominating, the worse rank more isolated)."""
+    rng = np.random.default_rng(3)
+    n = 200
+    f = rng.random((n, 3)).astype(np.float32)
+    cv = np.where(rng.random(n) < 0.3, rng.integers(1, 4, n), 0).astype(np.float32)
+    rank = np.asarray(nsga2.constrained_rank(jnp.asarray(f), jnp.asarray(cv),
+                                             jnp.zeros(n, bool)))
+    crowding = rng.random(n).astype(np.float32)
+    crowding[:20] = np.inf  # ties, decided by the coin
+    bits = jax.random.bits(jax.random.key(5), (3, n), jnp.uint32)
+    ours = np.asarray(nsga2._selection.tournament_from_bits(
+        bits, jnp.asarray(f), jnp.asarray(cv), jnp.asarray(crowding)))
+    pairs = np.asarray(argsort_bits(bits[:2])).reshape(n, 2)
+    algorithm = types.SimpleNamespace(tournament_type="comp_by_dom_and_crowding",
+                                      random_state=np.random.default_rng(0))
+    pop = Population.new("F", f.astype(float), "CV", cv.astype(float)[:, None], "rank", rank,
+                         "crowding", crowding.astype(float))
+    theirs = pymoo_binary_tournament(pop, pairs, algorithm)[:, 0]
+    a, b = pairs.T
+    tie = np.where((cv[a] > 0) | (cv[b] > 0), cv[a] == cv[b], False)
+    feasible = (cv[a] <= 0) & (cv[b] <= 0)
+    dominance = np.array([np.all(f[i] <= f[j]) & np.any(f[i] < f[j])
+                          | np.all(f[j] <= f[i]) & np.any(f[j] < f[i]) for i, j in pairs])
+    tie |= feasible & ~dominance & (crowding[a] == crowding[b])
+    np.testing.assert_array_equal(ours[~tie], theirs[~tie])
+    assert np.all((ours[tie] == a[tie]) | (ours[tie] == b[tie]))
+    # The rank rule would have chosen differently on some of these pairs.
+    rank_rule = np.where((rank[a] < rank[b]) | ((rank[a] == rank[b])
+                                                 & (crowding[a] >= crowding[b])), a, b)
+    assert np.any(rank_rule[~tie] != theirs[~tie])
+    # Ties go either way, about half each.
+    assert 0.25 < np.mean(ours[tie] == a[tie]) < 0.75
+
+
+@pytest.mark.parametrize("constrained", [False, True])
+def test_survivors_equal_pymoo_rank_and_crowding(constrained):
+    rng = np.random.default_rng(11)
+    n, n_survive = 200, 100
+    f = rng.random((n, 3))
+    f[:40] = f[:40] * 0.5  # a large first front, so the cut falls inside a front
+    cv = np.where(rng.random(n) < 0.6, rng.random(n), 0.0) if constrained else np.zeros(n)
+    f32 = jnp.asarray(f, jnp.float32)
+    rank = nsga2.constrained_rank(f32, jnp.asarray(cv, jnp.float32) if constrained else None,
+                                  jnp.zeros(n, bool), n_stop=n_survive)
+    crowding = nsga2.crowding_distance(f32, rank)
+    tie_bits = jax.random.bits(jax.random.key(0), (n,), jnp.uint32)
+    ours = set(np.asarray(nsga2.survivors(rank, crowding, n_survive, tie_bits=tie_bits)))
+    problem = types.SimpleNamespace(has_constraints=lambda: constrained)
+    pop = Population.new("F", f, "CV", cv[:, None])
+    theirs = RankAndCrowding().do(problem, pop, n_survive=n_survive, return_indices=True,
+                                  random_state=np.random.default_rng(0))
+    assert ours == set(theirs)
+
+
+def _ks_distance(a, b):
+    from scipy.stats import ks_2samp
+
+    return ks_2samp(a, b).pvalue
+
+
+def test_sbx_children_distribution_equals_pymoo():
+    """Same parents near a bound; the children's distribution (which variables cross, the
+    exchange of the children's variables, the bounded spread) against pymoo's `cross_sbx`."""
+    from pymoo.operators.crossover.sbx import cross_sbx
+
+    n, n_var = 20_000, 3
+    lower, upper = np.zeros(n_var), np.ones(n_var)
+    p1 = np.tile([0.05, 0.5, 0.9], (n, 1))
+    p2 = np.tile([0.15, 0.6, 0.3], (n, 1))
+    c1, c2 = nsga2.sbx_crossover(jax.random.key(0), jnp.asarray(p1), jnp.asarray(p2),
+                                 jnp.asarray(lower), jnp.asarray(upper), prob=1.0, eta=15.0)
+    q = cross_sbx(np.stack([p1, p2]), lower, upper, np.full((n, 1), 15.0),
+                  np.full((n, 1), 0.5), np.full((n, 1), 0.5),
+                  random_state=np.random.default_rng(0))
+    for ours, theirs in ((np.asarray(c1), q[0]), (np.asarray(c2), q[1])):
+        for j in range(n_var):
+            assert _ks_distance(ours[:, j], theirs[:, j]) > 1e-3, j
+
+
+def test_polynomial_mutation_distribution_equals_pymoo():
+    """Bounded PM near both bounds and in the middle, per-variable probability 1/n_var."""
+    from pymoo.operators.mutation.pm import mut_pm
+
+    n, n_var = 20_000, 4
+    lower, upper = np.zeros(n_var), np.full(n_var, 2.0)
+    x = np.tile([0.01, 1.0, 1.97, 0.4], (n, 1))
+    ours = np.asarray(nsga2.polynomial_mutation(jax.random.key(1), jnp.asarray(x),
+                                                jnp.asarray(lower), jnp.asarray(upper)))
+    theirs = mut_pm(x, lower, upper, np.full(n, 20.0), np.full(n, 0.25), at_least_once=False,
+                    random_state=np.random.default_rng(1))
+    for j in range(n_var):
+        assert _ks_distance(ours[:, j], theirs[:, j]) > 1e-3, j
+    assert np.mean(ours != x) == pytest.approx(0.25, abs=0.01)
+
+
+@pytest.mark.parametrize("name", list(problems.SUITE))
+def test_suite_problems_equal_pymoo(name):
+    problem = problems.SUITE[name]
+    theirs = get_problem(problem.pymoo_name, **problem.pymoo_kwargs)
+    np.testing.assert_allclose(theirs.xl, problem.lower)
+    np.testing.assert_allclose(theirs.xu, problem.upper)
+    rng = np.random.default_rng(0)
+    x = problem.lower + rng.random((64, len(problem.lower))) * (problem.upper - problem.lower)
+    f_theirs, g_theirs = theirs.evaluate(x, return_values_of=["F", "G"])
+    x32 = jnp.asarray(x, jnp.float32)
+    np.testing.assert_allclose(np.asarray(problem.objective(x32)), f_theirs, rtol=2e-4,
+                               atol=1e-4 * np.max(np.abs(f_theirs)))
+    if problem.constraints is not None:
+        np.testing.assert_allclose(np.asarray(problem.constraints(x32)), g_theirs, rtol=2e-4,
+                                   atol=1e-4)
