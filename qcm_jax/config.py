@@ -28,6 +28,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from qcm_jax.errors import InputError
+
 __all__ = [
     "ConfigError",
     "Field",
@@ -45,7 +47,7 @@ KINDS = ("float", "int", "str", "bool", "float_list", "int_list")
 Schema = Mapping[str, Mapping[str, "Field"]]
 
 
-class ConfigError(ValueError):
+class ConfigError(InputError):
     """A scenario file or an override is invalid; the message is one line."""
 
 

@@ -74,7 +74,8 @@ def reproduce(settings: dict, out: Path, *, progress=None, command=None) -> dict
         fig = plots.plot_metric_vs_fn(fn, np.asarray(PAPER_XI), stats[name]["mean"].T,
                                       lo=stats[name]["p05"].T if band else None,
                                       hi=stats[name]["p95"].T if band else None,
-                                      metric=metric, title=title)
+                                      metric=metric, title=title,
+                                      fdyn_limit=criteria.safety_limit(base.vehicle.static_load))
         io.save_figure(fig, out / f"fig{no}_{metric}_vs_fn.png")
 
     # Fig. 8 and Table 5 (ours)

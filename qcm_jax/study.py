@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from qcm_jax import criteria, io, nsga2, scenario as sc_lib, selection, tables
+from qcm_jax.errors import InputError
 from qcm_jax.optimize import (
     DesignProblem,
     evaluate_designs,
@@ -83,7 +84,7 @@ def run_nsga(problem, seeds, *, pop_size, n_generations, ga_seed, checkpoint: Pa
     if resume and checkpoint is not None and checkpoint.exists():
         arrays, saved = io.load_checkpoint(checkpoint)
         if saved.get("problem") != meta["problem"]:
-            raise ValueError(f"--resume {checkpoint.parent}: the checkpoint is of another "
+            raise InputError(f"--resume {checkpoint.parent}: the checkpoint is of another "
                              "problem (settings differ)")
         state = nsga2.state_from_arrays({k: v for k, v in arrays.items()
                                          if not k.startswith("history_")})
@@ -225,7 +226,8 @@ def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, gr
         io.write_csv(out / "table5.csv", t5)
         io.atomic_write_text(out / "table5.md", _table5_markdown(t5, best, rule, base))
         if figures:
-            _pareto_figure(out, fronts, f, gf, recommended, settings, best)
+            _pareto_figure(out, fronts, f, gf, recommended, settings, best,
+                           criteria.safety_limit(base.vehicle.static_load))
         meta_out = {**meta, "summary": summary}
         io.write_json(out / "run.json", meta_out)
         io.write_json(out / "meta.json", meta)
@@ -235,7 +237,7 @@ def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, gr
     return summary
 
 
-def _pareto_figure(out, fronts, f, gf, recommended, settings, best):
+def _pareto_figure(out, fronts, f, gf, recommended, settings, best, fdyn_limit):
     from qcm_jax import plots
 
     seeds = fronts["main"]["seeds"]
@@ -255,7 +257,7 @@ def _pareto_figure(out, fronts, f, gf, recommended, settings, best):
     highlight = (f"recommended: f_ns = {recommended['f_ns']:.2f} Hz, ξ_s = {recommended['xi']:.2f}",
                  f[best, 0], f[best, 1])
     fig = plots.plot_pareto(curves, reference=reference, highlight=highlight,
-                            title=title)
+                            title=title, fdyn_limit=fdyn_limit)
     io.save_figure(fig, out / "fig8_pareto.png")
     h = fronts["main"]["history"]
     if len(h["generation"]):

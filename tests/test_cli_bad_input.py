@@ -196,7 +196,6 @@ CASES += [
     pytest.param(["rerun"], id="rerun-no-folder"),
     pytest.param(["rerun", "notopt", "--bogus"], id="rerun-unknown-flag"),
     pytest.param(["rerun", "notopt", "--out"], id="rerun-out-missing-value"),
-    pytest.param([], id="no-command"),
     pytest.param(["frobnicate"], id="unknown-command"),
     pytest.param(["--speed", "30"], id="flag-without-command"),
 ]
@@ -263,6 +262,20 @@ def _check_one_error_line(code: int, out: str, err: str) -> None:
     assert lines[0].startswith("qcm-jax: error: "), lines[0]
     assert len(lines[0]) > len("qcm-jax: error: ") + 5, "the message says nothing"
     assert out == "", f"nothing on stdout expected, got {out[:200]!r}"
+
+
+def test_no_command_prints_the_usage_with_every_command(world, capsys):
+    """A bare ``qcm-jax`` is not a mistake to report in one line: the user asks what it does."""
+    before = _snapshot(world)
+    assert cli.main([]) == 2  # still not a successful run, for scripts
+    captured = capsys.readouterr()
+    assert captured.out == "" and "Traceback" not in captured.err
+    assert captured.err.startswith("usage: qcm-jax")
+    for command in ("simulate", "road", "sweep", "wheel-load", "response", "optimize",
+                    "reproduce", "rerun", "config"):
+        assert f"\n    {command}" in captured.err, command
+    assert "--version" in captured.err
+    assert _snapshot(world) == before
 
 
 @pytest.mark.parametrize("argv", CASES)

@@ -9,6 +9,7 @@ refused naming the difference, and ``qcm-jax rerun DIR`` must reproduce DIR's ta
 from __future__ import annotations
 
 import io as _io
+import json
 import os
 import shutil
 import signal
@@ -196,3 +197,45 @@ def test_rerun_of_a_simulation_reproduces_its_results(tmp_path, monkeypatch, cap
     assert cli.main(["rerun", "first", "--out", "again"]) == 2
     assert cli.main(["rerun", "first", "--out", "again", "--force"]) == 0
     assert (tmp_path / "again" / "results.csv").read_bytes() == first
+
+
+# ---------------------------------------------------------------------------------------------
+# resume across versions
+# ---------------------------------------------------------------------------------------------
+
+SMALL = ["optimize", "--pop", "8", "--generations", "2", "--checkpoint-every", "1",
+         "--no-grid", "--no-figures", "--no-polish", "--quiet", "--length", "30"]
+
+
+@pytest.fixture(scope="module")
+def other_version_run(tmp_path_factory):
+    """A finished small optimize run whose run.json says another qcm-jax version made it."""
+    folder = tmp_path_factory.mktemp("versions") / "run"
+    assert cli.main([*SMALL, "--out", str(folder)]) == 0
+    run = json.loads((folder / "run.json").read_text())
+    assert run["qcm_jax_version"] == io._project_version()  # the key the check reads
+    run["qcm_jax_version"] = "0.0.1-older"
+    (folder / "run.json").write_text(json.dumps(run))
+    return folder
+
+
+def test_resume_of_another_versions_run_is_refused(other_version_run, tmp_path, capsys):
+    folder = tmp_path / "run"
+    shutil.copytree(other_version_run, folder)
+    before = _files(folder)
+    assert cli.main(["optimize", "--resume", str(folder), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("qcm-jax: error: "), lines
+    assert "0.0.1-older" in lines[0] and io._project_version() in lines[0]
+    assert "--allow-other-version" in lines[0]
+    assert _files(folder) == before
+
+
+def test_resume_of_another_versions_run_when_allowed(other_version_run, tmp_path, capsys):
+    folder = tmp_path / "run"
+    shutil.copytree(other_version_run, folder)
+    assert cli.main(["optimize", "--resume", str(folder), "--allow-other-version",
+                     "--quiet"]) == 0, capsys.readouterr().err
+    assert json.loads((folder / "run.json").read_text())["qcm_jax_version"] == \
+        io._project_version()  # the finished run records the version that finished it

@@ -3,7 +3,9 @@
 Every command follows the same path: flags (and an optional ``--config`` TOML file) become one
 settings dict (:mod:`qcm_jax.scenario`), everything is validated before any computation or
 file, the work is delegated to the library, and outputs are written atomically. A mistake gives
-one line on stderr and exit status 2; nothing is written.
+one line on stderr and exit status 2; nothing is written. Anything else that goes wrong is a bug
+in qcm-jax, not the user's mistake: it is reported as an internal error, one line, exit status 1
+(``--debug`` or ``QCM_JAX_DEBUG=1`` adds the traceback).
 """
 
 from __future__ import annotations
@@ -11,8 +13,10 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import traceback
 
-from qcm_jax import native
+from qcm_jax import io, native
+from qcm_jax.errors import InputError
 from qcm_jax.cli._args import (
     _DESIGN,
     _OPTIMIZE,
@@ -41,6 +45,11 @@ from qcm_jax.cli._commands import (
 
 __all__ = ["main", "build_parser"]
 
+ENV_DEBUG = "QCM_JAX_DEBUG"
+# The user's mistakes: one line, exit 2. io's classes are ValueErrors of their own (an output
+# folder that cannot be used, a corrupt checkpoint), both about what the user pointed us at.
+_INPUT_ERRORS = (InputError, io.OutputError, io.CheckpointError)
+
 
 # ---------------------------------------------------------------------------------------------
 # Parser and entry point
@@ -50,6 +59,10 @@ __all__ = ["main", "build_parser"]
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=PROG, description="Quarter-car suspension simulation and "
                      "optimization in JAX (reproduces and extends the paper's study).")
+    parser.add_argument("--version", action="version",
+                        version=f"%(prog)s {io._project_version()}")  # as meta.json records it
+    parser.add_argument("--debug", action="store_true",
+                        help=f"print the traceback of an internal error (env {ENV_DEBUG}=1)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
 
@@ -94,8 +107,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_flags(p, _SCENARIO_FLAGS + _SINGLE_ROAD + _OPTIMIZE)
     _common(p)
     p.add_argument("--resume", metavar="DIR", help="continue an interrupted run in DIR")
+    p.add_argument("--allow-other-version", action="store_true",
+                   help="let --resume continue a run made by another qcm-jax version")
     p.add_argument("--constrained", action="store_true",
-                   help="require acc < 0.315 m/s² and F_dyn < 625 N")
+                   help="require acc < 0.315 m/s² and F_dyn < the safety limit "
+                        "(25 %% of F_stat: 625 N for the paper's vehicle)")
     p.add_argument("--no-polish", action="store_true", help="skip the gradient polish")
     p.add_argument("--no-grid", action="store_true", help="skip the reference grid sweep")
     p.add_argument("--no-figures", action="store_true", help="skip all figures")
@@ -126,15 +142,19 @@ def main(argv=None) -> int:
     """Entry point of ``qcm-jax``; returns the exit status."""
     argv = sys.argv[1:] if argv is None else list(argv)
     kernel_env = os.environ.get(native.ENV_KERNEL)  # --kernel sets it for this command only
+    parser = build_parser()
+    if not argv:  # what a user expects from a bare command: the usage and the commands
+        parser.print_help(sys.stderr)
+        return 2
     try:
-        args = build_parser().parse_args(argv)
+        args = parser.parse_args(argv)
         if args.command == "config":
             _runtime_flags(args)  # checked like every command's, but nothing is started
         else:
             _setup_runtime(args)
             _compilation_cache()
         return int(args.handler(args) or 0)
-    except ValueError as exc:  # bad input of any kind: one line, exit 2
+    except _INPUT_ERRORS as exc:  # bad input of any kind: one line, exit 2
         message = " ".join(str(exc).split())
         print(f"{PROG}: error: {message}", file=sys.stderr)
         return 2
@@ -144,6 +164,13 @@ def main(argv=None) -> int:
     except OSError as exc:  # disk full, permissions at write time
         print(f"{PROG}: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
               file=sys.stderr)
+        return 1
+    except Exception as exc:  # a bug, not the user's mistake: say so, exit 1
+        if "--debug" in argv or os.environ.get(ENV_DEBUG, "") not in ("", "0"):
+            traceback.print_exc()
+        message = " ".join(f"{type(exc).__name__}: {exc}".split())
+        print(f"{PROG}: internal error (a bug in qcm-jax, not in your input): {message:.300}; "
+              f"--debug or {ENV_DEBUG}=1 prints the traceback", file=sys.stderr)
         return 1
     finally:
         if kernel_env is None:

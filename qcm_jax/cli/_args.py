@@ -9,10 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
+from qcm_jax.errors import InputError, input_errors
+
 PROG = "qcm-jax"
 
 
-class UsageError(ValueError):
+class UsageError(InputError):
     """A malformed command line."""
 
 
@@ -143,6 +145,7 @@ def _convert(flag: str, text: str, field):
     return value
 
 
+@input_errors()  # the file's and the flags' values are checked here
 def _settings(args, tables, base: dict | None = None) -> dict:
     """Settings from ``--config`` (or ``base``, or the paper's defaults) with the flags on top."""
     from qcm_jax import config, scenario
@@ -221,6 +224,7 @@ def _whole(flag: str, text, minimum: int) -> int | None:
     return int(value)
 
 
+@input_errors()  # native.check_environment's ValueError names a variable the user set
 def _runtime_flags(args) -> tuple:
     """(processes, process id, coordinator, devices) from the flags, checked; starts nothing."""
     n_proc = _whole("--num-processes", getattr(args, "num_processes", None), 1)
@@ -245,6 +249,7 @@ def _runtime_flags(args) -> tuple:
     return n_proc, pid, coordinator, devices
 
 
+@input_errors()  # distributed's ValueError: a device count, a coordinator the user gave
 def _setup_runtime(args) -> None:
     """Devices and processes, before JAX computes anything (see :mod:`qcm_jax.distributed`)."""
     from qcm_jax import distributed

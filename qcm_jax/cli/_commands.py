@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from qcm_jax.errors import input_errors
 from qcm_jax.cli._args import (
     PROG,
     UsageError,
@@ -43,13 +44,14 @@ def _cmd_simulate(args) -> int:
 
     settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN])
     dtype = _enable_x64(settings)
-    scenario = sc.build_scenario(settings)
-    fn, xi, k_s, b_s = sc.design_grid(settings)
-    seeds = sc.road_seeds(settings)
-    validate_design(k_s, b_s)
-    validate_scenario(scenario, k_s)
-    if args.out and _writer():
-        io.check_out_dir(args.out, force=args.force)
+    with input_errors():
+        scenario = sc.build_scenario(settings)
+        fn, xi, k_s, b_s = sc.design_grid(settings)
+        seeds = sc.road_seeds(settings)
+        validate_design(k_s, b_s)
+        validate_scenario(scenario, k_s)
+        if args.out and _writer():
+            io.check_out_dir(args.out, force=args.force)
     method = settings["simulation"]["method"]
     total = len(k_s) * len(seeds)
     with Progress(total, "simulate", enabled=_progress_enabled(args)) as bar:
@@ -108,10 +110,11 @@ def _cmd_road(args) -> int:
     if classes:
         settings["road"]["iso_class"] = ",".join(classes)
     dtype = _enable_x64(settings)
-    roads = _road_ks(settings)
-    seeds = sc.road_seeds(settings)
-    base = sc.build_scenario({**settings, "road": {**settings["road"], "iso_class": ""}})
-    validate_road(base.road, base.speed, base.dt)
+    with input_errors():
+        roads = _road_ks(settings)
+        seeds = sc.road_seeds(settings)
+        base = sc.build_scenario({**settings, "road": {**settings["road"], "iso_class": ""}})
+        validate_road(base.road, base.speed, base.dt)
     outputs = [p for p in (args.out, args.plot, args.psd) if p]
     for path in outputs:
         _check_out_file(path, args.force)
@@ -151,7 +154,7 @@ def _cmd_road(args) -> int:
 
 
 def _cmd_sweep(args) -> int:
-    from qcm_jax import io, scenario as sc
+    from qcm_jax import criteria, io, scenario as sc
     from qcm_jax.progress import Progress
     from qcm_jax.sweep import check_grid_size, run_sweep, summary_columns, to_npz_arrays
     from qcm_jax.tables import format_table
@@ -161,14 +164,15 @@ def _cmd_sweep(args) -> int:
     if class_ks:
         settings["sweep"]["road_k"] = class_ks
     dtype = _enable_x64(settings)
-    scenario = sc.build_scenario(settings)
-    sw = settings["sweep"]
-    seeds = sc.road_seeds(settings)
-    n_total = (len(sw["speed"]) or 1) * (len(sw["road_k"]) or 1) * len(seeds) * len(sw["fn"]) \
-        * len(sw["xi"])
-    check_grid_size(n_total, len(seeds))
-    if args.out and _writer():
-        io.check_out_dir(args.out, force=args.force)
+    with input_errors():
+        scenario = sc.build_scenario(settings)
+        sw = settings["sweep"]
+        seeds = sc.road_seeds(settings)
+        n_total = (len(sw["speed"]) or 1) * (len(sw["road_k"]) or 1) * len(seeds) \
+            * len(sw["fn"]) * len(sw["xi"])
+        check_grid_size(n_total, len(seeds))
+        if args.out and _writer():
+            io.check_out_dir(args.out, force=args.force)
     with Progress(n_total, "sweep", enabled=_progress_enabled(args)) as bar:
         result = run_sweep(scenario, sw["fn"], sw["xi"], seeds, speeds=sw["speed"] or None,
                            road_ks=sw["road_k"] or None,
@@ -184,7 +188,8 @@ def _cmd_sweep(args) -> int:
         meta["command_name"] = "sweep"
         meta["failed_simulations"] = failed
         if not args.no_figures:
-            _sweep_figures(out, result, settings)
+            _sweep_figures(out, result, settings,
+                           criteria.safety_limit(scenario.vehicle.static_load))
         io.write_json(out / "meta.json", meta)
     if not args.quiet and _writer():
         print(f"# sweep: {n_total:,} simulations, {failed} failed; "
@@ -195,8 +200,9 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
-def _sweep_figures(out, result, settings) -> None:
-    """fig6/fig7 curves (≤ 8 ξ values) and design-space maps (≥ 5 × 5 grids) per cell."""
+def _sweep_figures(out, result, settings, fdyn_limit: float) -> None:
+    """fig6/fig7 curves (≤ 8 ξ values) and design-space maps (≥ 5 × 5 grids) per cell;
+    ``fdyn_limit``: the scenario's safety limit, N."""
     from qcm_jax import io, plots
     from qcm_jax.sweep import summarize
 
@@ -217,13 +223,13 @@ def _sweep_figures(out, result, settings) -> None:
                         fn, xi, stats[name]["mean"].T,
                         lo=stats[name]["p05"].T if band else None,
                         hi=stats[name]["p95"].T if band else None,
-                        metric=metric, title=title,
+                        metric=metric, title=title, fdyn_limit=fdyn_limit,
                     )
                     label = "acc" if metric == "acc" else "fdyn"
                     io.save_figure(fig, out / f"fig{fig_no}_{label}_vs_fn{suffix}.png")
             if len(fn) >= 5 and len(xi) >= 5:
                 fig = plots.plot_design_maps(fn, xi, stats["acc_rms"]["mean"],
-                                             stats["fdyn_rms"]["mean"],
+                                             stats["fdyn_rms"]["mean"], fdyn_limit=fdyn_limit,
                                              title=f"design space (seed mean): {title}")
                 io.save_figure(fig, out / f"design_maps{suffix}.png")
 
@@ -235,14 +241,16 @@ def _cmd_wheel_load(args) -> int:
 
     settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN])
     dtype = _enable_x64(settings)
-    scenario = sc.build_scenario(settings)
-    fn, xi, k_s, b_s = sc.design_grid(settings)
-    if len(k_s) != 1:
-        raise UsageError(f"wheel-load: draws one design, got {len(k_s)} (give one --fn/--xi)")
-    validate_design(k_s, b_s)
-    validate_scenario(scenario, k_s)
-    p = _check_out_file(args.plot, args.force)
-    seed = int(sc.road_seeds(settings)[0])
+    with input_errors():
+        scenario = sc.build_scenario(settings)
+        fn, xi, k_s, b_s = sc.design_grid(settings)
+        if len(k_s) != 1:
+            raise UsageError(f"wheel-load: draws one design, got {len(k_s)} "
+                             "(give one --fn/--xi)")
+        validate_design(k_s, b_s)
+        validate_scenario(scenario, k_s)
+        p = _check_out_file(args.plot, args.force)
+        seed = int(sc.road_seeds(settings)[0])
     t, _h, y = trajectories(scenario, k_s, b_s, [seed], dtype=dtype)
     title = (f"f_ns = {fn[0]:.3g} Hz, ξ_s = {xi[0]:.3g} (k_s = {k_s[0]:.0f} N/m, "
              f"b_s = {b_s[0]:.0f} N·s/m); {_scenario_text(settings, scenario)}, seed {seed}")
@@ -257,10 +265,11 @@ def _cmd_response(args) -> int:
     from qcm_jax.weighting import wk_response
 
     settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN])
-    scenario = sc.build_scenario(settings)
-    fn, xi, k_s, b_s = sc.design_grid(settings)
-    validate_design(k_s, b_s)
-    p = _check_out_file(args.plot, args.force)
+    with input_errors():
+        scenario = sc.build_scenario(settings)
+        fn, xi, k_s, b_s = sc.design_grid(settings)
+        validate_design(k_s, b_s)
+        p = _check_out_file(args.plot, args.force)
     f = np.logspace(-1, 2, 1200)
     responses, modes = [], []
     weighted = settings["simulation"]["comfort"] == "weighted"
@@ -290,10 +299,12 @@ def _resume_settings(args, given: bool) -> dict:
         saved = json.loads(run_file.read_text())
     except (OSError, ValueError):
         raise UsageError(f"--resume {folder}: run.json is unreadable or corrupt") from None
-    version = io.run_meta({}).get("version")
-    if saved.get("version") != version:
-        raise UsageError(f"--resume {folder}: made by qcm-jax {saved.get('version')}, this is "
-                         f"{version}; start a new run")
+    version, made_by = io._project_version(), saved.get("qcm_jax_version")
+    if made_by != version and not args.allow_other_version:
+        # Another version may draw other numbers from the same checkpoint: not the same run.
+        raise UsageError(f"--resume {folder}: made by qcm-jax {made_by or '(unknown version)'}, "
+                         f"this is qcm-jax {version}; start a new run, or resume anyway with "
+                         "--allow-other-version")
     saved_settings = sc.check(saved.get("settings", {}))
     if given:
         # The given flags on top of the run's own settings (or of --config): only what the
@@ -338,12 +349,12 @@ def _cmd_optimize(args) -> int:
     else:
         out_dir = Path(args.out) if args.out else None
     _enable_x64(settings)
-    problem = study.problem_from_settings(settings)
     from qcm_jax.optimize import validate_problem
 
-    validate_problem(problem)
-    if out_dir is not None and not args.resume and _writer():
-        io.check_out_dir(out_dir, force=args.force)
+    with input_errors():
+        validate_problem(study.problem_from_settings(settings))
+        if out_dir is not None and not args.resume and _writer():
+            io.check_out_dir(out_dir, force=args.force)
     o = settings["optimize"]
     runs = 1 + (settings["simulation"]["seeds"] > 1)
     if out_dir is not None and _writer():
@@ -388,9 +399,11 @@ def _cmd_reproduce(args) -> int:
         args.opt_seeds = "8"  # Monte Carlo bands and a robust front by default
     settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _OPTIMIZE])
     _enable_x64(settings)
-    validate_problem(problem_from_settings(settings))
+    with input_errors():
+        validate_problem(problem_from_settings(settings))
+        if _writer():
+            io.check_out_dir(args.out, force=args.force)
     if _writer():
-        io.check_out_dir(args.out, force=args.force)
         out = io.prepare_out_dir(args.out, force=args.force)
     else:
         out = None
@@ -440,7 +453,8 @@ def _cmd_config(args) -> int:
     from qcm_jax.optimize import validate_problem
     from qcm_jax.study import problem_from_settings
 
-    validate_problem(problem_from_settings(settings))
+    with input_errors():
+        validate_problem(problem_from_settings(settings))
     sys.stdout.write(config.format_scenario(settings, scenario.SCHEMA,
                                             header="effective settings (qcm-jax config)"))
     return 0

@@ -10,7 +10,8 @@ Conventions shared by all figures:
 - ``title`` is the scenario line (for example ``"K = 2, v = 30 m/s, L = 250 m, 32 road seeds"``);
   it is printed under the figure's own heading, which names the quantity and the paper figure.
 - The paper's thresholds are drawn and labelled: 0.315 m/s² ("comfortable", ISO 2631 / Table 1)
-  and 625 N (F_dyn ≤ 25 % of F_stat, i.e. safety margin R ≥ 0.75, eqs. 3 and 19).
+  and the safety limit F_dyn ≤ 25 % of F_stat (safety margin R ≥ 0.75, eqs. 3 and 19): 625 N
+  for the paper's vehicle, ``fdyn_limit`` for any other (callers pass their scenario's).
 - Categorical colours are the Okabe–Ito colour-blind-safe palette; ordered families (damping
   ratios) use viridis.
 - Shape errors raise ``ValueError`` naming the argument before anything is drawn.

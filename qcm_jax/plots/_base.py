@@ -13,7 +13,9 @@ from matplotlib.ticker import FuncFormatter
 
 
 
-FDYN_LIMIT = 625.0  # N: eq. 19, 25 % of the paper's F_stat = 250 kg · 10 m/s²
+# N: eq. 19, 25 % of the paper's F_stat = 250 kg · 10 m/s². Only a default: figures of any
+# other vehicle are given its own limit (criteria.safety_limit of its static load).
+FDYN_LIMIT = 625.0
 ISO8608_N0 = 0.1  # cycles/m, reference spatial frequency of ISO 8608
 # Upper limits of ISO 8608 classes A … G: G_d(n0) = 32e-6 · 4^j m³, j = 0 … 6.
 ISO8608_BOUNDS = tuple(32e-6 * 4.0**j for j in range(7))

@@ -60,7 +60,8 @@ def plot_pareto(
         highlight: optional ``(label, acc, fdyn)`` of one recommended design (scalars), drawn as
             a star and annotated.
         title: scenario line.
-        acc_limit, fdyn_limit: the thresholds (0.315 m/s², 625 N); the quadrant meeting both is
+        acc_limit, fdyn_limit: the thresholds (0.315 m/s²; the scenario's safety limit in N,
+            25 % of its F_stat, 625 N for the paper's vehicle); the quadrant meeting both is
             shaded.
     """
     fronts = [_front(f"fronts[{i}]", item) for i, item in enumerate(_nonempty("fronts", fronts))]

@@ -58,6 +58,7 @@ def plot_metric_vs_fn(
     threshold: float | None = None,
     threshold_label: str | None = None,
     band_label: str = "band: 5–95 % over road seeds",
+    fdyn_limit: float = FDYN_LIMIT,
 ) -> Figure:
     """RMS acceleration (paper Fig. 6) or dynamic tyre force (Fig. 7) against f_ns, per ξ_s.
 
@@ -68,9 +69,11 @@ def plot_metric_vs_fn(
         lo, hi: optional ``(n_xi, n_fn)`` lower and upper edges of a Monte Carlo band (for
             example the 5 % and 95 % quantiles over road seeds), both or neither.
         metric: ``"acc"`` or ``"fdyn"``; picks the axis label and the default threshold
-            (0.315 m/s², ISO 2631; 625 N, eq. 19).
+            (0.315 m/s², ISO 2631; ``fdyn_limit``, eq. 19).
         threshold, threshold_label: override the threshold value and its text.
         band_label: legend text of the band.
+        fdyn_limit: the scenario's safety limit in N, 25 % of its F_stat
+            (:func:`qcm_jax.criteria.safety_limit`; 625 N for the paper's vehicle).
 
     The F_dyn axis is logarithmic when the plotted values span more than two decades (below
     1 Hz F_dyn grows steeply), linear otherwise.
@@ -92,7 +95,7 @@ def plot_metric_vs_fn(
         default_text = "comfort limit {:g} m/s² (ISO 2631, Table 1)"
         heading = "Comfort: RMS sprung-mass acceleration vs natural frequency (paper Fig. 6)"
     else:
-        ylabel, default = FDYN_LABEL, FDYN_LIMIT
+        ylabel, default = FDYN_LABEL, float(fdyn_limit)
         default_text = "safety limit {:g} N (R = 0.75, eq. 19)"
         heading = "Safety: RMS dynamic tyre force vs natural frequency (paper Fig. 7)"
     threshold = default if threshold is None else float(threshold)
@@ -315,8 +318,8 @@ def plot_design_maps(
         xi: damping ratios ``(n_xi,)``.
         acc: RMS sprung-mass acceleration ``(n_fn, n_xi)`` in m/s².
         fdyn: RMS dynamic tyre force ``(n_fn, n_xi)`` in N.
-        acc_limit: comfort limit, m/s² (0.315, ISO 2631); fdyn_limit: safety limit, N (625,
-            eq. 19).
+        acc_limit: comfort limit, m/s² (0.315, ISO 2631); fdyn_limit: the scenario's safety
+            limit, N (25 % of F_stat, eq. 19; 625 for the paper's vehicle).
         title: scenario line.
         highlight: optional ``(label, f_ns_hz, xi)`` marked with a star on both maps.
 
