@@ -80,8 +80,20 @@ def test_the_fma_probe_measures_something_plausible(common):
         assert measured is not None and 1.0 < measured["gflops_all_cores"] < 2000.0
 
 
-def test_flop_count_is_the_documented_64(common):
-    assert common.FLOPS_PER_SIM_STEP == 64
+def test_flop_count_follows_from_the_model(common):
+    """The documented count, recounted from the state-space model itself (FMA = 2 flops):
+    advance = n muls + n² FMAs, outputs = one multiply per nonzero of C and one per output's
+    input term (C B_1 + D, the first of each row a mul), sums = m FMAs, then max |F_dyn|, the
+    lift-off compare and count."""
+    from qcm_jax.vehicle import PAPER_VEHICLE, state_space
+
+    A, B, C, D = state_space(PAPER_VEHICLE, np.array([2.5e4]), np.array([1.5e3]), xp=np)
+    n, m = A.shape[-1], C.shape[-2]
+    nonzeros = int(np.count_nonzero(C[0])) + m
+    expected = {"advance": n + 2 * n * n, "outputs": 2 * nonzeros - m, "sums": 2 * m,
+                "max_abs_compare_count": 5}
+    assert common.FLOP_BREAKDOWN == expected
+    assert common.FLOPS_PER_SIM_STEP == sum(expected.values())
 
 
 def test_foh_matrices_match_scipy_cont2discrete():

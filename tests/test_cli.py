@@ -45,7 +45,9 @@ def test_simulate_out_writes_csv_and_meta(tmp_path, capsys):
     rows = list(csv.DictReader(open(out / "results.csv")))
     assert [float(r["f_ns"]) for r in rows] == [1.0, 1.5, 2.0]
     meta = json.load(open(out / "meta.json"))
-    assert "jax" in meta["versions"] or "jax" in json.dumps(meta)
+    import jax
+
+    assert meta["versions"]["jax"] == jax.__version__
     # A rerun into the same non-empty folder is refused without --force ...
     code, _, err = run(capsys, "simulate", "--out", str(out))
     assert code == 2 and "--force" in err

@@ -100,7 +100,7 @@ def test_weighted_comfort_time_vs_spectral():
     u = simulate(scenario._replace(comfort="unweighted"), k_s[1:], b_s[1:], [0],
                  dtype=jnp.float64)
     assert not np.allclose(t.acc_rms, u.acc_rms, rtol=0.05)  # the weighting does something
-    np.testing.assert_array_equal(t.fdyn_rms, u.fdyn_rms * 0 + t.fdyn_rms)
+    np.testing.assert_allclose(t.fdyn_rms, u.fdyn_rms, rtol=1e-9)  # W_k leaves F_dyn alone
 
 
 def test_weighted_time_domain_equals_lsim_of_augmented_system():
