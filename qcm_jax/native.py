@@ -3,9 +3,10 @@
 XLA:CPU compiles :func:`qcm_jax.simulate.batch_metrics`'s ``lax.scan`` body into one loop per
 carried array, so every time step reloads the whole state and every per-design coefficient
 (measured: ~8 % of the CPU's FMA peak). ``csrc/recurrence.cc`` runs the same recurrence with
-the state of one SIMD vector of designs × 2 roads held in registers through all time steps, on
-every core (~4× faster on one core, 6–7× with a thread per core on the 2-core test machine,
-about half the FMA peak; bit-identical results; benchmarks/README.md).
+the state of one SIMD vector of simulations (each its own coefficients and road) held in
+registers through all time steps, on every core (~4× faster on one core, 6–7× with a thread per
+core on the 2-core test machine, about half the FMA peak; bit-identical results;
+benchmarks/README.md).
 
 The library is compiled once per system shape (states, outputs, nonzero pattern of C) with the
 machine's C++ compiler (``$CXX``, else ``c++``/``g++``/``clang++``) against the FFI headers that
@@ -47,7 +48,6 @@ KERNELS = ("auto", "native", "scan")
 ENV_KERNEL = "QCM_JAX_KERNEL"
 ENV_DIR = "QCM_JAX_NATIVE_DIR"
 ENV_THREADS = "QCM_JAX_THREADS"
-ROADS = 2  # roads advanced together per design vector (1 and 2 measured equal, 3–5 slower)
 _SOURCE = Path(__file__).with_name("csrc") / "recurrence.cc"
 # -ffp-contract=fast: the lax.scan kernel's `s + a * x` is fused into one FMA by XLA:CPU (its
 # LLVM backend allows FP-op fusion), and bit-identity needs the same rounding here. Compilers
@@ -137,34 +137,33 @@ def threads() -> int:
     return max(1, cores // max(1, jax.local_device_count("cpu")))
 
 
-def recurrence(coef, roads, *, n_states: int, n_outputs: int, c_mask: int, n_settle: int,
-               f_static: float):
-    """Run the kernel: statistics ``(n_outputs + 2, n_roads, n_designs)``.
+def recurrence(coef, roads, road_of, sizes, *, n_states: int, n_outputs: int, c_mask: int):
+    """Run the kernel: statistics ``(n_outputs + 2, n_sims)``.
 
     Args:
-        coef: ``(K, n_designs)`` rows A_d (row-major), A_d B_1 + B_0, B_1, C (row-major, zeros
-            where ``c_mask`` has no bit), C B_1 + D; K = n² + 2n + m·n + m.
+        coef: ``(K, n_sims)`` rows A_d (row-major), A_d B_1 + B_0, B_1, C (row-major, zeros
+            where ``c_mask`` has no bit), C B_1 + D, F_stat; K = n² + 2n + m·n + m + 1.
         roads: ``(n_roads, T)`` input samples, the same dtype (float32 or float64).
+        road_of: ``(n_sims,)`` int32, the row of ``roads`` each simulation drives.
+        sizes: ``(2,)`` int32 (n_settle, n_valid): samples advanced but not measured, and
+            samples used (≤ T; the rest of each row is never read). Data, not attributes: a
+            new step count compiles nothing.
         c_mask: bit ``m * n_states + j`` set where C[m, j] is structurally nonzero.
-        n_settle: leading samples advanced but not measured.
-        f_static: static tyre load in N (lift-off threshold).
 
     Returns:
-        Σ y_m² for each output, max |F_dyn| and the count of samples with F_dyn < −f_static.
+        Σ y_m² for each output, max |F_dyn| and the count of samples with F_dyn < −F_stat.
     """
     dtype = np.dtype(coef.dtype)
     name = _library(n_states, n_outputs, c_mask)[{np.float32: 0, np.float64: 1}[dtype.type]]
-    shape = (n_outputs + 2, roads.shape[0], coef.shape[1])
+    shape = (n_outputs + 2, coef.shape[1])
     call = jax.ffi.ffi_call(name, jax.ShapeDtypeStruct(shape, dtype), vmap_method="sequential")
-    return call(roads, coef, n_settle=np.int64(n_settle), f_static=np.float64(f_static),
-                threads=np.int64(threads()))
+    return call(roads, road_of, coef, sizes, threads=np.int64(threads()))
 
 
 @functools.lru_cache(maxsize=None)
 def _library(n_states: int, n_outputs: int, c_mask: int) -> tuple[str, str]:
     """Build (or find) and register the library of one system shape; its two target names."""
-    defines = (f"-DQCM_N={n_states}", f"-DQCM_M={n_outputs}", f"-DQCM_CMASK={c_mask:#x}ULL",
-               f"-DQCM_ROADS={ROADS}")
+    defines = (f"-DQCM_N={n_states}", f"-DQCM_M={n_outputs}", f"-DQCM_CMASK={c_mask:#x}ULL")
     if defines in _FAILED:
         raise NativeError(_FAILED[defines])
     try:

@@ -27,11 +27,12 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from qcm_jax.types import ISO_CLASSES, RoadSpec
 
 __all__ = [
     "RoadSpec",
@@ -47,34 +48,14 @@ __all__ = [
     "synthesize",
     "direct_sum",
     "road_samples",
+    "road_samples_from",
     "periodogram",
     "validate_road",
     "ROAD_STREAM",
 ]
 
-ISO_CLASSES = "ABCDEFGH"
-
 # All road phases derive from this stream: jax.random.fold_in(PRNGKey(ROAD_STREAM), seed).
 ROAD_STREAM = 8608
-
-
-class RoadSpec(NamedTuple):
-    """What makes a road: its roughness and its harmonics (paper §2.4, Table 4).
-
-    Attributes:
-        k: the eq. 15 class constant K (the paper uses 2 and 3). May be fractional.
-        iso_class: an ISO 8608 letter A–H; when given it overrides ``k`` with the class's
-            geometric-mean roughness (see :func:`road_k`). ``None`` uses ``k``.
-        length: nominal road length L in m (the road is rounded to whole samples).
-        n_max: highest spatial frequency in cycles/m.
-        n0: reference spatial frequency in cycles/m (ISO 8608: 0.1).
-    """
-
-    k: float = 2.0
-    iso_class: str | None = None
-    length: float = 250.0
-    n_max: float = 4.0
-    n0: float = 0.1
 
 
 def iso_class_psd(letter: str) -> tuple[float, float, float]:
@@ -100,11 +81,14 @@ def k_from_psd(gd_n0) -> float:
     return (np.log2(np.asarray(gd_n0) / 1e-6) + 1.0) / 2.0
 
 
-def road_k(spec: RoadSpec) -> float:
-    """The K actually used: ``spec.k``, or the geometric mean of ``spec.iso_class``."""
+def road_k(spec: RoadSpec):
+    """The K actually used: ``spec.k``, or the geometric mean of ``spec.iso_class``.
+
+    A float, or ``spec.k`` itself where it is an array (traced under ``jax.grad``/``vmap``).
+    """
     if spec.iso_class:
         return float(k_from_psd(iso_class_psd(spec.iso_class)[1]))
-    return float(spec.k)
+    return float(spec.k) if isinstance(spec.k, (int, float)) else spec.k
 
 
 def harmonic_count(spec: RoadSpec) -> int:
@@ -134,12 +118,16 @@ def road_phases(key: jax.Array, seeds, n_harmonics: int) -> jax.Array:
     return jax.vmap(one)(seeds)
 
 
-def harmonic_amplitudes(spec: RoadSpec, road_length: float) -> np.ndarray:
-    """A_i of eq. 15 for i = 1 … N on a road of length ``road_length`` (m). ``(N,)`` float64."""
+def harmonic_amplitudes(spec: RoadSpec, road_length: float, *, xp=np):
+    """A_i of eq. 15 for i = 1 … N on a road of length ``road_length`` (m). ``(N,)``.
+
+    numpy float64 by default; ``xp=jnp`` where K or n0 are traced (the roughness is data, it
+    fixes no shape), in the default float dtype.
+    """
     n_harm = harmonic_count(spec)
     dn = 1.0 / road_length
-    i = np.arange(1, n_harm + 1, dtype=np.float64)
-    return math.sqrt(dn) * 2.0 ** road_k(spec) * 1e-3 * spec.n0 / (i * dn)
+    n_i = np.arange(1, n_harm + 1, dtype=np.float64) * dn
+    return math.sqrt(dn) * 2.0 ** road_k(spec) * 1e-3 * spec.n0 / xp.asarray(n_i)
 
 
 def synthesize(amplitudes: jax.Array, phases: jax.Array, n_samples: int) -> jax.Array:
@@ -188,7 +176,7 @@ def road_samples(
     """Road heights under the tyre at t_k = k·dt, k = 0 … M, for each seed.
 
     Args:
-        spec: the road.
+        spec: the road (``k`` and ``n0`` may be traced).
         seeds: ``(n_seeds,)`` non-negative integers.
         speed: v in m/s. dt: time step in s.
         dtype: float32 or float64.
@@ -197,12 +185,23 @@ def road_samples(
     Returns:
         ``(n_seeds, M + 1)`` heights h in m; the last sample closes the period (equals the first).
     """
+    n_samples, length = road_grid(spec, speed, dt)
+    traced = not isinstance(road_k(spec), float) or isinstance(spec.n0, jax.core.Tracer)
+    amps = harmonic_amplitudes(spec, length, xp=jnp if traced else np)
+    return road_samples_from(amps, seeds, n_samples, dtype=dtype, key=key)
+
+
+def road_samples_from(amplitudes, seeds, n_samples: int, *, dtype=jnp.float32,
+                      key: jax.Array | None = None) -> jax.Array:
+    """:func:`road_samples` from the amplitudes A_i ``(N,)`` (m) and M = ``n_samples``.
+
+    One compiled program per (M, N, number of seeds, dtype): the amplitudes are data, so a new
+    roughness (K, n0, ISO class) compiles nothing.
+    """
     if key is None:
         key = jax.random.PRNGKey(ROAD_STREAM)
-    n_samples, length = road_grid(spec, speed, dt)
-    amps = harmonic_amplitudes(spec, length)
     seeds = jnp.asarray(np.atleast_1d(np.asarray(seeds)), dtype=jnp.uint32)
-    return _road_samples(key, seeds, jnp.asarray(amps, dtype), n_samples=n_samples)
+    return _road_samples(key, seeds, jnp.asarray(amplitudes, dtype), n_samples=n_samples)
 
 
 @functools.partial(jax.jit, static_argnames=("n_samples",))

@@ -1,14 +1,23 @@
 """The batched time-domain simulator: one pass over time for every simulation at once.
 
-A batch is a grid of road seeds × designs at one speed. Every design driven over a road shares
-that road's samples; the state of each simulation is its own. The scan carries the state and
-running sums (Σy², max|F_dyn|, lift-off count), so RMS values need no stored trajectory and the
-memory is O(batch), independent of the number of steps.
+A batch is a set of *lanes*, one per simulation, each with its own design (k_s, b_s), its own
+vehicle and its own road; a SIMD vector of lanes is filled whatever the mix, so one design over
+many roads (Monte Carlo) is as dense as many designs over one road. The physics is data: the
+kernel's compiled program depends only on the dtype, the hold, the comfort weighting and the
+bucketed number of samples, never on a mass, a stiffness, a road roughness or a time step, and
+:func:`lane_metrics` is a pure function that ``jax.jit``, ``jax.vmap``, ``jax.grad`` and
+``jax.jvp`` compose with. The scan carries the state and running sums (Σy², max|F_dyn|,
+lift-off count), so RMS values need no stored trajectory.
+
+:func:`simulate` is the driver around it: a grid of road seeds × designs becomes lanes, road
+major, cut into equal chunks; each chunk's roads are synthesized when the chunk runs (memory
+O(chunk), never O(seeds × steps)); step counts are rounded up to one of 32 sizes per octave
+and the true count is passed as data, so nearby speeds, lengths and time steps share a program.
 
 Layout (the performance-critical choice): the state is a Python list of n arrays, one per state
-component, each shaped ``(n_roads, n_designs)``; the recurrence is written out component by
-component at trace time, so XLA sees plain fused elementwise arithmetic rather than a batched
-4×4 matrix product. Structurally zero output coefficients are skipped.
+component, each shaped ``(n_lanes,)``; the recurrence is written out component by component at
+trace time, so XLA sees plain fused elementwise arithmetic rather than a batched 4×4 matrix
+product. Structurally zero output coefficients are skipped.
 
 The FOH recurrence x_{k+1} = A_d x_k + B_0 u_k + B_1 u_{k+1} (see :mod:`qcm_jax.discretize`)
 is run in the shifted state ξ_k = x_k − B_1 u_k, for which ξ_{k+1} = A_d ξ_k + (A_d B_1 + B_0) u_k
@@ -35,14 +44,21 @@ from jax.sharding import PartitionSpec
 
 from qcm_jax import distributed, native, weighting
 from qcm_jax import road as road_lib
-from qcm_jax.discretize import HOLDS, discretize
-from qcm_jax.vehicle import (
+from qcm_jax.discretize import discretize
+from qcm_jax.types import (
+    COMFORTS,
+    HOLDS,
+    LANES,
+    METHODS,
+    STATUS_NONFINITE,
+    STATUS_OK,
+    TRANSIENTS,
+    Metrics,
+    Scenario,
     Vehicle,
-    mode_frequencies_hz,
-    state_space,
-    validate_design,
-    validate_vehicle,
+    is_traced,
 )
+from qcm_jax.vehicle import mode_frequencies_hz, state_space, validate_design, validate_vehicle
 
 __all__ = [
     "Scenario",
@@ -55,71 +71,25 @@ __all__ = [
     "validate_scenario",
     "n_steps",
     "check_dtype",
+    "lane_metrics",
     "batch_metrics",
     "drive",
     "settle_steps",
+    "step_bucket",
 ]
 
-STATUS_OK = 0
-STATUS_NONFINITE = 1
-TRANSIENTS = ("include", "discard")
-COMFORTS = ("unweighted", "weighted")
-METHODS = ("time", "spectral")
 # Simulations per device in one compiled call. lax.scan: small enough that the carry (≈ 9
 # arrays) stays in a core's L2 cache, large enough to hide the per-step overhead (measured:
 # ~2k–4k best). Native kernel: its state lives in registers, so only the per-call cost (~1–3 ms:
 # dispatch, discretization, threads) limits it; 32k keeps that to a few per cent.
 MAX_BATCH_PER_DEVICE = {"scan": 4096, "native": 32768}
-LANES = 16  # AVX-512 holds 16 float32: chunks keep whole vectors of designs
+# Road samples one chunk may hold (2²⁵ float32 = 128 MiB): caps the chunk of a Monte Carlo run,
+# where every lane has a road of its own.
+MAX_ROAD_SAMPLES = 1 << 25
 # Per-executable XLA options of the kernel (not global flags: nothing else in the process
 # changes). 512-bit vectors on AVX-512 CPUs: +15-18 % simulations/s on the paper's workload and
 # bit-identical results (measured, benchmarks/README.md); ignored on other backends.
 KERNEL_COMPILER_OPTIONS = {"xla_cpu_prefer_vector_width": 512}
-
-
-class Scenario(NamedTuple):
-    """Everything but the design and the road seed that fixes a simulation's result.
-
-    Attributes:
-        vehicle: fixed quarter-car parameters (Table 4).
-        road: road roughness and harmonics (eq. 15).
-        speed: v in m/s.
-        dt: time step in s.
-        hold: ``"foh"`` (road linear between samples, as ``lsim``) or ``"zoh"``.
-        transient: ``"include"`` (statistics from t = 0, the car starting at rest as in the
-            paper) or ``"discard"`` (statistics only after ``settle_time``).
-        settle_time: s, discarded when ``transient == "discard"``.
-        comfort: ``"unweighted"`` RMS z̈_s (the paper) or ``"weighted"`` by ISO 2631-1 W_k.
-    """
-
-    vehicle: Vehicle = Vehicle()
-    road: road_lib.RoadSpec = road_lib.RoadSpec()
-    speed: float = 30.0
-    dt: float = 1e-3
-    hold: str = "foh"
-    transient: str = "include"
-    settle_time: float = 2.0
-    comfort: str = "unweighted"
-
-
-class Metrics(NamedTuple):
-    """Per-simulation results; every field has shape ``(n_seeds, n_designs)``.
-
-    Attributes:
-        acc_rms: RMS sprung-mass acceleration z̈_s, m/s² (W_k-weighted when comfort = weighted).
-        fdyn_rms: RMS dynamic tyre force F_dyn, N.
-        travel_rms: RMS suspension travel z_s − z_p, m.
-        fdyn_max: max |F_dyn| over the window, N (NaN from the spectral method).
-        liftoff_fraction: fraction of samples with F_stat + F_dyn < 0 (NaN from spectral).
-        status: ``STATUS_OK`` or ``STATUS_NONFINITE`` (a NaN/inf appeared in the simulation).
-    """
-
-    acc_rms: jax.Array
-    fdyn_rms: jax.Array
-    travel_rms: jax.Array
-    fdyn_max: jax.Array
-    liftoff_fraction: jax.Array
-    status: jax.Array
 
 
 def plant(vehicle: Vehicle, k_s, b_s, comfort: str = "unweighted", *, xp=jnp):
@@ -174,9 +144,10 @@ def validate_scenario(scenario: Scenario, k_s=None) -> None:
     if scenario.hold not in HOLDS:
         raise ValueError(f"hold = {scenario.hold!r}: expected one of {', '.join(HOLDS)}")
     if scenario.transient not in TRANSIENTS:
-        raise ValueError(f"transient = {scenario.transient!r}: expected include or discard")
+        raise ValueError(f"transient = {scenario.transient!r}: expected "
+                         f"{' or '.join(TRANSIENTS)}")
     if scenario.comfort not in COMFORTS:
-        raise ValueError(f"comfort = {scenario.comfort!r}: expected unweighted or weighted")
+        raise ValueError(f"comfort = {scenario.comfort!r}: expected {' or '.join(COMFORTS)}")
     if scenario.transient == "discard":
         settle = float(scenario.settle_time)
         if not math.isfinite(settle) or settle < 0 or settle > 3600:
@@ -194,7 +165,7 @@ def validate_scenario(scenario: Scenario, k_s=None) -> None:
 
 
 class _Coefficients(NamedTuple):
-    """Per-design recurrence coefficients, each ``(n_designs,)``, nested lists by index."""
+    """Per-lane recurrence coefficients, each ``(n_lanes,)``, nested lists by index."""
 
     a: list  # a[i][j]: A_d
     g: list  # g[i]: A_d B_1 + B_0
@@ -203,17 +174,27 @@ class _Coefficients(NamedTuple):
     du: list  # du[m]: C B_1 + D
 
 
-def _coefficients(scenario: Scenario, k_s, b_s, dtype) -> _Coefficients:
-    A, B, C, D = plant(scenario.vehicle, k_s, b_s, scenario.comfort)
+def _c_structure(comfort: str) -> np.ndarray:
+    """Where C is nonzero: it does not depend on the values, so read it from a probe."""
+    _, _, c_probe, _ = plant(Vehicle(), np.ones(1), np.ones(1), comfort, xp=np)
+    return c_probe[0] != 0
+
+
+def _coefficients(vehicle: Vehicle, k_s, b_s, dt, *, hold: str, comfort: str,
+                  dtype) -> _Coefficients:
+    """The exact discrete recurrence of each lane, from its vehicle, design and ``dt`` (s).
+
+    Every argument may be traced: ``vehicle``'s fields and ``k_s``, ``b_s`` broadcast to the
+    lanes' shape ``(n_lanes,)``; ``dt`` is a scalar.
+    """
+    A, B, C, D = plant(vehicle, k_s, b_s, comfort)
     A = A.astype(dtype)
-    disc = discretize(A, B.astype(dtype), scenario.dt, scenario.hold)
+    disc = discretize(A, B.astype(dtype), jnp.asarray(dt, dtype), hold)
     g = (disc.a @ disc.b1 + disc.b0)[..., 0]
     b1 = disc.b1[..., 0]
     C = C.astype(dtype)
     du = (C @ disc.b1)[..., 0] + D[..., 0].astype(dtype)
-    # The structure of C does not depend on the design: read it from a probe design.
-    _, _, c_probe, _ = plant(scenario.vehicle, np.ones(1), np.ones(1), scenario.comfort, xp=np)
-    nonzero = c_probe[0] != 0
+    nonzero = _c_structure(comfort)
     n = A.shape[-1]
     return _Coefficients(
         a=[[disc.a[:, i, j] for j in range(n)] for i in range(n)],
@@ -245,120 +226,167 @@ def _advance(coef: _Coefficients, xi, u):
     return new
 
 
-@partial(jax.jit, static_argnames=("scenario", "n_settle", "dtype", "unroll", "kernel"),
-         compiler_options=KERNEL_COMPILER_OPTIONS)
-def _run_batch(k_s, b_s, roads, *, scenario, n_settle, dtype, unroll, kernel="scan"):
-    """Metrics for ``roads (n_roads, T)`` × designs ``(n_designs,)``; fields ``(R, D)``."""
-    return batch_metrics(scenario, k_s, b_s, roads, n_settle=n_settle, dtype=dtype,
-                         unroll=unroll, kernel=kernel)
+def _lanes_vehicle(vehicle: Vehicle, shape, dtype) -> Vehicle:
+    """``vehicle`` with every field an array of ``shape`` (F_stat resolved: no ``None`` leaf,
+    so every vehicle has the same tree structure and shares the compiled program)."""
+    def full(x):
+        return jnp.broadcast_to(jnp.asarray(x, dtype), shape)
+
+    return Vehicle(full(vehicle.sprung_mass), full(vehicle.unsprung_mass),
+                   full(vehicle.tyre_stiffness), full(vehicle.g), full(vehicle.static_load))
+
+
+def lane_metrics(vehicle: Vehicle, k_s, b_s, road_of, roads, sizes, dt, *, hold: str = "foh",
+                 comfort: str = "unweighted", dtype=np.float32, kernel: str | None = None,
+                 unroll: int = 1) -> Metrics:
+    """The kernel as a pure, traceable function: one simulation per lane.
+
+    Args:
+        vehicle: :class:`~qcm_jax.types.Vehicle` whose fields broadcast to ``(n_lanes,)``.
+        k_s, b_s: ``(n_lanes,)`` N/m and N·s/m.
+        road_of: ``(n_lanes,)`` int32, the row of ``roads`` each lane drives.
+        roads: ``(n_roads, T)`` input sequences (from :func:`drive`; may be longer than used).
+        sizes: ``(2,)`` int32 (n_settle, n_valid): the first n_settle samples advance the state
+            without being measured, samples from n_valid on are ignored.
+        dt: time step, s (traced or not).
+        hold, comfort, dtype: the static structure. unroll: ``lax.scan`` unroll factor.
+        kernel: ``"native"``, ``"scan"``, ``"auto"`` or None (``$QCM_JAX_KERNEL``, default
+            auto); see :mod:`qcm_jax.native`. Both give bit-identical results on CPU, and both
+            are differentiable (the native one takes its derivatives from the scan).
+
+    Returns:
+        :class:`Metrics`, each field ``(n_lanes,)``. Lanes are padded to whole SIMD vectors
+        inside, so a lane's result never depends on how many lanes there are.
+    """
+    dtype = np.dtype(dtype)
+    k_s = jnp.asarray(k_s, dtype)
+    n = k_s.shape[0]
+    pad = -n % LANES
+
+    def lanes(x, kind=dtype):
+        x = jnp.broadcast_to(jnp.asarray(x, kind), (n,))
+        return jnp.pad(x, (0, pad), mode="edge") if pad else x
+
+    veh = _lanes_vehicle(Vehicle(*(lanes(f) for f in _lanes_vehicle(vehicle, (n,), dtype))),
+                         (n + pad,), dtype)
+    k_s, b_s, road_of = lanes(k_s), lanes(b_s), lanes(road_of, jnp.int32)
+    coef = _coefficients(veh, k_s, b_s, dt, hold=hold, comfort=comfort, dtype=dtype)
+    roads = jnp.asarray(roads).astype(dtype)
+    sizes = jnp.asarray(sizes, jnp.int32)
+    f_static = veh.static_force
+    if native.resolve(kernel) == "native":
+        sums, fmax, lift = _native_statistics(coef, f_static, roads, road_of, sizes)
+    else:
+        sums, fmax, lift = _scan_statistics(coef, f_static, roads, road_of, sizes, unroll)
+    count = (sizes[1] - sizes[0]).astype(dtype)
+    acc, fdyn, travel = (jnp.sqrt(s / count) for s in sums)
+    finite = jnp.isfinite(acc) & jnp.isfinite(fdyn) & jnp.isfinite(travel) & jnp.isfinite(fmax)
+    status = jnp.where(finite, STATUS_OK, STATUS_NONFINITE).astype(jnp.int32)
+    return Metrics(*(x[:n] for x in (acc, fdyn, travel, fmax, lift / count, status)))
+
+
+_run_lanes = jax.jit(lane_metrics, static_argnames=("hold", "comfort", "dtype", "kernel",
+                                                    "unroll"),
+                     compiler_options=KERNEL_COMPILER_OPTIONS)
 
 
 def batch_metrics(scenario: Scenario, k_s, b_s, roads, *, n_settle: int = 0,
                   dtype=np.float32, unroll: int = 1, kernel: str | None = None) -> Metrics:
-    """The kernel as a pure, traceable function (the optimizer calls it inside its own jit).
+    """Every design over every road, ``(n_roads, n_designs)`` fields: :func:`lane_metrics` on
+    the grid's lanes (road major), traceable (the optimizer calls it inside its own jit).
 
-    Args:
-        scenario: static settings.
-        k_s, b_s: ``(n_designs,)`` traced arrays, N/m and N·s/m (differentiable with either
-            kernel: the native one takes its derivatives from the ``lax.scan`` one).
-        roads: ``(n_roads, T_in)`` input sequences from :func:`drive`.
-        n_settle: leading samples that advance the state but are not measured.
-        unroll: ``lax.scan`` unroll factor (scan kernel only).
-        kernel: ``"native"``, ``"scan"``, ``"auto"`` or None (``$QCM_JAX_KERNEL``, default auto);
-            see :mod:`qcm_jax.native`. Both give bit-identical results on CPU.
-
-    Returns:
-        :class:`Metrics` with fields ``(n_roads, n_designs)``.
+    ``scenario``'s vehicle and ``dt`` may be traced; ``roads`` are :func:`drive`'s sequences.
     """
-    dtype = np.dtype(dtype)
-    coef = _coefficients(scenario, k_s, b_s, dtype)
-    roads = roads.astype(dtype)
-    f_static = scenario.vehicle.static_load
-    if native.resolve(kernel) == "native":
-        sums, fmax, lift = _native_statistics(coef, roads, n_settle, f_static)
-    else:
-        sums, fmax, lift = _scan_statistics(coef, roads, n_settle, f_static, unroll)
-    count = roads.shape[1] - n_settle
-    acc, fdyn, travel = (jnp.sqrt(s / count) for s in sums)
-    finite = jnp.isfinite(acc) & jnp.isfinite(fdyn) & jnp.isfinite(travel) & jnp.isfinite(fmax)
-    status = jnp.where(finite, STATUS_OK, STATUS_NONFINITE).astype(jnp.int32)
-    return Metrics(acc, fdyn, travel, fmax, lift / count, status)
+    n_roads, n_designs = roads.shape[0], jnp.shape(k_s)[0]
+    road_of = jnp.repeat(jnp.arange(n_roads, dtype=jnp.int32), n_designs)
+    sizes = jnp.array([n_settle, roads.shape[1]], jnp.int32)
+    m = lane_metrics(scenario.vehicle, jnp.tile(jnp.asarray(k_s), n_roads),
+                     jnp.tile(jnp.asarray(b_s), n_roads), road_of, roads, sizes, scenario.dt,
+                     hold=scenario.hold, comfort=scenario.comfort, dtype=dtype, kernel=kernel,
+                     unroll=unroll)
+    return Metrics(*(f.reshape(n_roads, n_designs) for f in m))
 
 
-def _scan_statistics(coef: _Coefficients, roads, n_settle: int, f_static: float, unroll: int = 1):
-    """(Σy² per output, max|F_dyn|, lift-off count), each ``(n_roads, n_designs)``, by lax.scan."""
+def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unroll: int = 1):
+    """(Σy² per output, max|F_dyn|, lift-off count), each ``(n_lanes,)``, by lax.scan.
+
+    Samples outside [n_settle, n_valid) are selected away (not added as zeros), so the sums
+    are those of the measured samples exactly, whatever the length of ``roads``.
+    """
     dtype = roads.dtype
-    shape = (roads.shape[0], coef.g[0].shape[0])
-    u_t = roads.T[:, :, None]  # (T, R, 1): one sample per road, shared by all designs
-    xi0 = [-b * u_t[0] + jnp.zeros(shape, dtype) for b in coef.b1]
-    f_static = jnp.asarray(f_static, dtype)
+    n_settle, n_valid = sizes[0], sizes[1]
+    u_t = roads.T  # (T, n_roads): step t gathers each lane's sample from row t
+    xi0 = [-b * u_t[0][road_of] for b in coef.b1]
+    threshold = -f_static
 
-    def settle(xi, u):
-        return _advance(coef, xi, u), None
-
-    def measure(carry, u):
+    def step(carry, inp):
         xi, sums, fmax, lift = carry
+        row, t = inp
+        u = row[road_of]
+        on = (t >= n_settle) & (t < n_valid)
         acc, fdyn, travel = _outputs(coef, xi, u)
-        sums = (sums[0] + acc * acc, sums[1] + fdyn * fdyn, sums[2] + travel * travel)
-        fmax = jnp.maximum(fmax, jnp.abs(fdyn))
-        lift = lift + (fdyn < -f_static).astype(dtype)
+        sums = tuple(jnp.where(on, s + y * y, s) for s, y in zip(sums, (acc, fdyn, travel)))
+        fmax = jnp.where(on, jnp.maximum(fmax, jnp.abs(fdyn)), fmax)
+        lift = jnp.where(on, lift + (fdyn < threshold).astype(dtype), lift)
         return (_advance(coef, xi, u), sums, fmax, lift), None
 
-    xi = xi0
-    if n_settle:
-        xi, _ = lax.scan(settle, xi, u_t[:n_settle], unroll=unroll)
-    zeros = jnp.zeros(shape, dtype)
-    init = (xi, (zeros, zeros, zeros), zeros, zeros)
-    (_, sums, fmax, lift), _ = lax.scan(measure, init, u_t[n_settle:], unroll=unroll)
+    zeros = jnp.zeros(road_of.shape, dtype)
+    init = (xi0, (zeros, zeros, zeros), zeros, zeros)
+    steps = jnp.arange(u_t.shape[0], dtype=jnp.int32)
+    (_, sums, fmax, lift), _ = lax.scan(step, init, (u_t, steps), unroll=unroll)
     return sums, fmax, lift
 
 
-def _pack(coef: _Coefficients):
-    """``(K, n_designs)`` rows in the native kernel's order, and the nonzero mask of C."""
+def _pack(coef: _Coefficients, f_static):
+    """``(K, n_lanes)`` rows in the native kernel's order, and the nonzero mask of C."""
     zero = jnp.zeros_like(coef.g[0])
     c_rows = [c if c is not None else zero for row in coef.c for c in row]
     mask = sum(1 << i for i, c in enumerate(c for row in coef.c for c in row) if c is not None)
     rows = [a for row in coef.a for a in row] + list(coef.g) + list(coef.b1) + c_rows
-    return jnp.stack(rows + list(coef.du)), mask
+    return jnp.stack(rows + list(coef.du) + [f_static]), mask
 
 
-def _unpack(pack, n: int, m: int, mask: int) -> _Coefficients:
+def _unpack(pack, n: int, m: int, mask: int):
+    """Inverse of :func:`_pack`: ``(coefficients, f_static)``."""
     rows = list(pack)
     a, rows = rows[: n * n], rows[n * n :]
     g, b1, rows = rows[:n], rows[n : 2 * n], rows[2 * n :]
-    c, du = rows[: m * n], rows[m * n :]
+    c, du, f_static = rows[: m * n], rows[m * n : m * n + m], rows[m * n + m]
     c = [ci if mask >> i & 1 else None for i, ci in enumerate(c)]
-    return _Coefficients(a=[a[i * n : (i + 1) * n] for i in range(n)], g=g, b1=b1,
+    coef = _Coefficients(a=[a[i * n : (i + 1) * n] for i in range(n)], g=g, b1=b1,
                          c=[c[j * n : (j + 1) * n] for j in range(m)], du=du)
+    return coef, f_static
 
 
-def _native_statistics(coef: _Coefficients, roads, n_settle: int, f_static: float):
+def _native_statistics(coef: _Coefficients, f_static, roads, road_of, sizes):
     """What :func:`_scan_statistics` returns, from the compiled kernel of :mod:`qcm_jax.native`."""
-    pack, mask = _pack(coef)
-    static = (len(coef.g), len(coef.du), mask, int(n_settle), float(f_static))
-    stats = _native_packed(pack, roads, static)
+    pack, mask = _pack(coef, f_static)
+    static = (len(coef.g), len(coef.du), mask)
+    stats = _native_packed(pack, roads, road_of, sizes, static)
     m = len(coef.du)
     return tuple(stats[:m]), stats[m], stats[m + 1]
 
 
-@partial(jax.custom_jvp, nondiff_argnums=(2,))
-def _native_packed(pack, roads, static):
-    n, m, mask, n_settle, f_static = static
-    return native.recurrence(pack, roads, n_states=n, n_outputs=m, c_mask=mask,
-                             n_settle=n_settle, f_static=f_static)
+@partial(jax.custom_jvp, nondiff_argnums=(4,))
+def _native_packed(pack, roads, road_of, sizes, static):
+    n, m, mask = static
+    return native.recurrence(pack, roads, road_of, sizes, n_states=n, n_outputs=m, c_mask=mask)
 
 
 @_native_packed.defjvp
 def _native_packed_jvp(static, primals, tangents):
     """Values and derivatives of the same arithmetic, through the ``lax.scan`` kernel (its
-    values equal the native kernel's bit for bit, so they are not computed a second time)."""
-    n, m, mask, n_settle, f_static = static
+    values equal the native kernel's bit for bit, so they are not computed a second time).
+    The integer inputs (road rows, step counts) have no derivative."""
+    n, m, mask = static
+    pack, roads, road_of, sizes = primals
 
     def scan(pack, roads):
-        sums, fmax, lift = _scan_statistics(_unpack(pack, n, m, mask), roads, n_settle, f_static)
+        coef, f_static = _unpack(pack, n, m, mask)
+        sums, fmax, lift = _scan_statistics(coef, f_static, roads, road_of, sizes)
         return jnp.stack([*sums, fmax, lift])
 
-    return jax.jvp(scan, primals, tangents)
+    return jax.jvp(scan, (pack, roads), tangents[:2])
 
 
 def settle_steps(scenario: Scenario) -> int:
@@ -368,7 +396,7 @@ def settle_steps(scenario: Scenario) -> int:
     return int(round(scenario.settle_time / scenario.dt))
 
 
-def drive(scenario: Scenario, roads):
+def drive(scenario: Scenario, roads, *, xp=jnp):
     """The input sequence each simulation sees, ``(n_roads, T_in)``.
 
     ``include``: the road from x = 0 to x = L' (M + 1 samples, the paper's ``t = 0:dt:L/v``),
@@ -382,7 +410,19 @@ def drive(scenario: Scenario, roads):
         return roads
     period = roads.shape[-1] - 1
     lead = np.arange(-n_settle, 0) % period
-    return jnp.concatenate([roads[:, lead], roads[:, :period]], axis=-1)
+    return xp.concatenate([roads[:, lead], roads[:, :period]], axis=-1)
+
+
+def n_inputs(scenario: Scenario) -> int:
+    """Samples each simulation drives, T_in (lead-in included)."""
+    return n_steps(scenario) - (scenario.transient == "discard") + settle_steps(scenario)
+
+
+def step_bucket(n: int) -> int:
+    """``n`` samples rounded up to one of 32 sizes per octave (≤ 3.2 % more): the length of
+    the compiled program's road buffer, so nearby step counts share one compilation."""
+    step = max(1, _next_pow2(n) // 64)
+    return -(-int(n) // step) * step
 
 
 def _pad(x, size):
@@ -411,7 +451,9 @@ def simulate(
     """RMS metrics of every design driven over every road seed.
 
     Args:
-        scenario: the settings shared by all simulations.
+        scenario: the settings shared by all simulations. Its vehicle and road roughness may
+            be traced (``jax.grad``, ``jax.vmap``, ``jax.jvp`` through this function work with
+            respect to any vehicle field, K, n0, k_s and b_s).
         k_s: ``(n_designs,)`` suspension stiffness, N/m.
         b_s: ``(n_designs,)`` suspension damping, N·s/m.
         seeds: ``(n_seeds,)`` road seeds; seed s always gives the same road.
@@ -426,17 +468,20 @@ def simulate(
             steps differently): results are reproducible for a given value, not across values.
         validate: check the inputs (``ValueError`` naming the parameter) before tracing.
         on_chunk: optional ``callback(n_simulations_done_in_chunk)`` (progress bars).
-        devices: devices to split the design axis over; default every device JAX has (all
+        devices: devices to split the lanes over; default every device JAX has (all
             processes'), see :mod:`qcm_jax.distributed`. Results do not depend on it.
         kernel: time-domain kernel, ``"auto"`` (default, from ``$QCM_JAX_KERNEL``): the
             compiled CPU kernel of :mod:`qcm_jax.native` where it builds, else ``"scan"``
             (``lax.scan``, any backend); ``"native"`` insists on the former. Bit-identical.
 
     Returns:
-        :class:`Metrics` of numpy arrays, each field ``(n_seeds, n_designs)``.
-
+        :class:`Metrics`, each field ``(n_seeds, n_designs)``: numpy arrays, or JAX arrays when
+        called under a JAX transformation.
     """
     dtype = check_dtype(dtype)
+    if is_traced(scenario, k_s, b_s):
+        return _simulate_traced(scenario, k_s, b_s, seeds, method=method, dtype=dtype,
+                                kernel=kernel, unroll=unroll)
     k_s = np.atleast_1d(np.asarray(k_s, dtype=np.float64))
     b_s = np.atleast_1d(np.asarray(b_s, dtype=np.float64))
     seeds = np.atleast_1d(np.asarray(seeds))
@@ -456,21 +501,53 @@ def simulate(
         from qcm_jax.spectral import spectral_metrics
 
         return spectral_metrics(scenario, k_s, b_s, seeds, dtype=dtype, max_batch=max_batch)
-    roads = drive(scenario, road_lib.road_samples(
-        scenario.road, seeds, scenario.speed, scenario.dt, dtype=dtype))
     mesh = distributed.batch_mesh(devices)
     platform = (mesh.devices.flat[0] if mesh is not None else jax.devices()[0]).platform
     kernel = native.resolve(kernel, platform)
     if max_batch is None:
         max_batch = MAX_BATCH_PER_DEVICE[kernel] * (1 if mesh is None else mesh.size)
-    if mesh is None:
-        def run(ks, bs, rd):
-            return _run_batch(ks, bs, rd, scenario=scenario, n_settle=settle_steps(scenario),
-                              dtype=dtype, unroll=int(unroll), kernel=kernel)
-    else:
-        run = _sharded_runner(scenario, settle_steps(scenario), dtype, int(unroll), mesh,
-                              kernel)
-    return _chunked(run, k_s.astype(dtype), b_s.astype(dtype), roads, max_batch, on_chunk, mesh)
+    run = _runner(scenario.hold, scenario.comfort, dtype, kernel, int(unroll), mesh)
+    return _chunked(run, scenario, k_s.astype(dtype), b_s.astype(dtype), seeds, dtype,
+                    int(max_batch), on_chunk, mesh)
+
+
+def _simulate_traced(scenario, k_s, b_s, seeds, *, method, dtype, kernel, unroll) -> Metrics:
+    """:func:`simulate` under a JAX transformation: one pure computation, no host arrays."""
+    for name in ("speed", "dt", "settle_time"):
+        if is_traced(getattr(scenario, name)):
+            raise ValueError(f"{name}: fixes the number of samples, so it cannot be traced "
+                             "(differentiate or vmap over vehicle, road roughness or design)")
+    if is_traced(scenario.road.length, scenario.road.n_max):
+        raise ValueError("road length, n_max: fix the number of samples and harmonics, so "
+                         "they cannot be traced")
+    seeds = np.atleast_1d(np.asarray(seeds))
+    k_s = jnp.atleast_1d(jnp.asarray(k_s, dtype))
+    b_s = jnp.atleast_1d(jnp.asarray(b_s, dtype))
+    n_designs = k_s.shape[0]
+    if method == "spectral":
+        from qcm_jax.spectral import harmonic_frequencies_hz, spectral_rms
+
+        freqs, amps = harmonic_frequencies_hz(scenario, xp=jnp)
+        acc, fdyn, travel = spectral_rms(k_s, b_s, jnp.asarray(freqs, dtype),
+                                         jnp.asarray(amps, dtype), vehicle=scenario.vehicle,
+                                         weighted=scenario.comfort == "weighted")
+        shape = (len(seeds), n_designs)
+        finite = jnp.isfinite(acc) & jnp.isfinite(fdyn) & jnp.isfinite(travel)
+        status = jnp.where(finite, STATUS_OK, STATUS_NONFINITE).astype(jnp.int32)
+        nan = jnp.full(shape, jnp.nan, dtype)
+        return Metrics(*(jnp.broadcast_to(x, shape) for x in (acc, fdyn, travel)), nan, nan,
+                       jnp.broadcast_to(status, shape))
+    roads = drive(scenario, _road_table(scenario, seeds, dtype, traced=True))
+    return batch_metrics(scenario, k_s, b_s, roads, n_settle=settle_steps(scenario),
+                         dtype=dtype, unroll=unroll, kernel=kernel)
+
+
+def _road_table(scenario: Scenario, seeds, dtype, *, traced: bool = False):
+    """Road samples ``(n_seeds, M + 1)`` of ``seeds``: on the device, through the cached road
+    program (its amplitudes are data: a new roughness compiles nothing)."""
+    n_samples, length = road_lib.road_grid(scenario.road, scenario.speed, scenario.dt)
+    amps = road_lib.harmonic_amplitudes(scenario.road, length, xp=jnp if traced else np)
+    return road_lib.road_samples_from(amps, seeds, n_samples, dtype=dtype)
 
 
 def _validate_seeds(seeds: np.ndarray) -> None:
@@ -483,22 +560,25 @@ def _validate_seeds(seeds: np.ndarray) -> None:
 
 
 @functools.lru_cache(maxsize=64)
-def _sharded_runner(scenario, n_settle, dtype, unroll, mesh, kernel="scan"):
-    """``_run_batch`` with the design axis split over ``mesh`` (roads replicated).
+def _runner(hold, comfort, dtype, kernel, unroll, mesh):
+    """The compiled chunk program: ``run(vehicle, k_s, b_s, road_of, roads, sizes, dt)``.
 
-    ``shard_map``: every device runs the whole kernel on its own designs, with no collective
-    at all (letting the SPMD partitioner split the batched ``expm`` instead inserted
-    cross-device reductions that deadlocked XLA:CPU at a few thousand designs).
+    With a mesh the lanes are split over its devices (``shard_map``, roads replicated): every
+    device runs the whole kernel on its own lanes, with no collective at all (letting the SPMD
+    partitioner split the batched ``expm`` instead inserted cross-device reductions that
+    deadlocked XLA:CPU at a few thousand designs).
     """
-    designs = PartitionSpec(distributed.AXIS)
-    out = PartitionSpec(None, distributed.AXIS)
+    static = dict(hold=hold, comfort=comfort, dtype=dtype, kernel=kernel, unroll=unroll)
+    if mesh is None:
+        return partial(_run_lanes, **static)
+    lane, rep = PartitionSpec(distributed.AXIS), PartitionSpec()
 
-    def run(k_s, b_s, roads):
-        return batch_metrics(scenario, k_s, b_s, roads, n_settle=n_settle, dtype=dtype,
-                             unroll=unroll, kernel=kernel)
+    def run(vehicle, k_s, b_s, road_of, roads, sizes, dt):
+        return lane_metrics(vehicle, k_s, b_s, road_of, roads, sizes, dt, **static)
 
-    mapped = jax.shard_map(run, mesh=mesh, in_specs=(designs, designs, PartitionSpec()),
-                           out_specs=Metrics(*([out] * len(Metrics._fields))),
+    mapped = jax.shard_map(run, mesh=mesh,
+                           in_specs=(Vehicle(*([lane] * 5)), lane, lane, lane, rep, rep, rep),
+                           out_specs=Metrics(*([lane] * len(Metrics._fields))),
                            check_vma=False)
     return jax.jit(mapped, compiler_options=KERNEL_COMPILER_OPTIONS)
 
@@ -507,74 +587,102 @@ def _next_pow2(n: int) -> int:
     return 1 << max(0, int(n) - 1).bit_length()
 
 
-def _chunk_shape(n_roads: int, n_designs: int, max_batch: int, per_device: int):
-    """(roads, designs) of one compiled chunk: at most ``max_batch`` simulations if it can.
+def _round_up(n: int, step: int) -> int:
+    return -(-int(n) // step) * step
 
-    Every padded road or design is a whole simulation of wasted work, so roads are padded
-    only to the 2 that determinism needs (10 seeds padded to 16 once cost 38 % of the time),
-    and a grid too big for one chunk is cut into equal chunks. Designs that all fit in one
-    chunk are rounded up to one of 16 sizes per octave (≤ 12.5 % padding; a power of two, as
-    before, wasted up to 50 %, e.g. 300 designs ran as 512), so that batches of nearby sizes
-    still share one compilation. Designs come in whole ``per_device`` lanes.
+
+class _Plan(NamedTuple):
+    """How a grid of ``n_roads × n_designs`` simulations is cut into equal chunks of lanes."""
+
+    lanes: int  # simulations per chunk (whole SIMD vectors on every device)
+    rows: int  # road rows per chunk (the roads that chunk's lanes drive, padded)
+    chunks: int
+
+
+def _plan(n_roads: int, n_designs: int, max_batch: int, per_device: int, n_samples: int
+          ) -> _Plan:
+    """The chunking of a road-major grid: few chunks, little padding, bounded road memory.
+
+    A chunk of L consecutive lanes drives at most ⌊(L − 1)/n_designs⌋ + 2 roads. Chunks hold
+    at most ``max_batch`` lanes and :data:`MAX_ROAD_SAMPLES` road samples; a grid that fits in
+    one chunk is rounded up to one of 16 sizes per octave (≤ 12.5 % padding) so that batches
+    of nearby sizes share one compilation; a bigger one is cut into equal chunks.
     """
-    road_chunk = max(2, _equal_part(n_roads, max(1, max_batch // per_device)))
-    design_cap = max(per_device, max_batch // road_chunk // per_device * per_device)
-    if n_designs <= design_cap:
-        step = max(per_device, _next_pow2(n_designs) // 16)
-        design_chunk = min(-(-n_designs // step) * step, design_cap)
+    total = n_roads * n_designs
+    cap = max(per_device, max_batch // per_device * per_device)
+    row_cap = max(2, MAX_ROAD_SAMPLES // max(1, n_samples))
+    if n_designs < cap:  # lanes span several roads: keep the chunk's roads within the cap
+        cap = max(per_device, min(cap, (row_cap - 1) * n_designs) // per_device * per_device)
+    if total <= cap:
+        lanes = min(_round_up(total, max(per_device, _next_pow2(total) // 16)), cap)
+        lanes = _round_up(lanes, per_device)
     else:
-        design_chunk = _equal_part(n_designs, design_cap)
-    return road_chunk, -(-design_chunk // per_device) * per_device
+        chunks = -(-total // cap)
+        lanes = _round_up(-(-total // chunks), per_device)
+    rows = min(n_roads, (lanes - 1) // n_designs + 2)
+    rows = max(rows, min(_round_up(rows, max(1, _next_pow2(rows) // 16)), n_roads, row_cap))
+    return _Plan(lanes, rows, -(-total // lanes))
 
 
-def _equal_part(n: int, cap: int) -> int:
-    """Size of each of the fewest equal parts (the last one padded) of n items, ≤ cap each."""
-    return -(-n // -(-n // cap))
+def _chunked(run, scenario: Scenario, k_s, b_s, seeds, dtype, max_batch: int, on_chunk=None,
+             mesh=None) -> Metrics:
+    """Run the grid ``seeds × designs`` as chunks of lanes (road major); fields ``(R, D)``.
 
-
-def _chunked(run, k_s, b_s, roads, max_batch: int, on_chunk=None, mesh=None) -> Metrics:
-    """Apply ``run`` over (road, design) chunks of at most ``max_batch`` simulations.
-
-    Every chunk has the same shape (the last is padded and trimmed), so one compilation serves
-    all of them; chunks are concatenated back in order.
+    Every chunk has the same shape (the last is padded with copies of its last lane and
+    trimmed), so one compilation serves all of them; each chunk's roads are synthesized just
+    before it runs. Determinism: every chunk is whole SIMD vectors per device, so each
+    simulation takes the same instructions whatever the batch, chunking, order or device count.
     """
-    n_roads, n_designs = roads.shape[0], k_s.shape[0]
-    # Determinism: XLA:CPU vectorizes the minor (design) axis and handles a remainder that is
-    # not a multiple of the vector width with scalar code, whose rounding can differ in the
-    # last bit (FMA contraction); a length-1 road axis is simplified away likewise. So every
-    # chunk holds ≥ 2 roads and a multiple of LANES designs per device: then each simulation
-    # takes the same instructions whatever the batch, chunking, order or device count.
+    n_roads, n_designs = len(seeds), len(k_s)
+    n_settle, t_in = settle_steps(scenario), n_inputs(scenario)
+    t_buf = step_bucket(t_in)
     per_device = LANES * (1 if mesh is None else mesh.size)
-    road_chunk, design_chunk = _chunk_shape(n_roads, n_designs, max_batch, per_device)
-    k_s, b_s, roads = np.asarray(k_s), np.asarray(b_s), np.asarray(roads)
-    rows = []
-    for r0 in range(0, n_roads, road_chunk):
-        rd = _pad(roads[r0 : r0 + road_chunk], road_chunk)
-        cols = []
-        for d0 in range(0, n_designs, design_chunk):
-            ks = _pad(k_s[d0 : d0 + design_chunk], design_chunk)
-            bs = _pad(b_s[d0 : d0 + design_chunk], design_chunk)
-            if mesh is not None:
-                spec = PartitionSpec(distributed.AXIS)
-                ks, bs = (distributed.to_global(np.asarray(a), mesh, spec) for a in (ks, bs))
-                rd = distributed.to_global(np.asarray(rd), mesh, PartitionSpec())
-            out = [distributed.to_host(f) for f in run(ks, bs, rd)]
-            n_r = min(road_chunk, n_roads - r0)
-            n_d = min(design_chunk, n_designs - d0)
-            cols.append(Metrics(*(f[:n_r, :n_d] for f in out)))
-            if on_chunk is not None:
-                on_chunk(n_r * n_d)
-        rows.append(Metrics(*(np.concatenate(c, axis=1) for c in zip(*cols))))
-    return Metrics(*(np.concatenate(r, axis=0) for r in zip(*rows)))
+    plan = _plan(n_roads, n_designs, max_batch, per_device, t_buf)
+    sizes = np.array([n_settle, t_in], np.int32)
+    vehicle = _lanes_vehicle(scenario.vehicle, (plan.lanes,), dtype)
+    dt = np.asarray(scenario.dt, dtype)
+    total = n_roads * n_designs
+    out = [np.empty(total, dtype) for _ in range(5)] + [np.empty(total, np.int32)]
+    table_key, table = None, None
+    for c in range(plan.chunks):
+        i0 = c * plan.lanes
+        n_real = min(plan.lanes, total - i0)
+        flat = np.minimum(np.arange(i0, i0 + plan.lanes), i0 + n_real - 1)
+        road, design = flat // n_designs, flat % n_designs
+        r0 = int(road[0])
+        if table_key != r0:  # consecutive chunks of a wide grid drive the same roads
+            rows = _pad(seeds[r0 : r0 + plan.rows], plan.rows)
+            table_key, table = r0, _road_buffer(scenario, rows, dtype, t_buf)
+        road_of = (road - r0).astype(np.int32)
+        args = [vehicle, k_s[design], b_s[design], road_of, table, sizes, dt]
+        if mesh is not None:
+            lane, rep = PartitionSpec(distributed.AXIS), PartitionSpec()
+            args = [jax.tree.map(lambda x, s=spec: distributed.to_global(np.asarray(x), mesh, s),
+                                 a) for a, spec in zip(args, (lane, lane, lane, lane, rep, rep,
+                                                              rep))]
+        got = run(*args)
+        for o, f in zip(out, got):
+            o[i0 : i0 + n_real] = distributed.to_host(f)[:n_real]
+        if on_chunk is not None:
+            on_chunk(n_real)
+    return Metrics(*(o.reshape(n_roads, n_designs) for o in out))
 
 
-@partial(jax.jit, static_argnames=("scenario", "dtype"))
-def _trajectory_batch(k_s, b_s, roads, *, scenario, dtype):
-    coef = _coefficients(scenario, k_s, b_s, dtype)
+def _road_buffer(scenario: Scenario, seeds, dtype, length: int) -> np.ndarray:
+    """:func:`drive`'s input sequences of ``seeds``, zero-padded to ``length`` samples."""
+    roads = drive(scenario, np.asarray(_road_table(scenario, seeds, dtype)), xp=np)
+    return np.pad(roads, ((0, 0), (0, length - roads.shape[1])))
+
+
+@partial(jax.jit, static_argnames=("hold", "comfort", "dtype"))
+def _trajectory_batch(vehicle, k_s, b_s, roads, dt, *, hold, comfort, dtype):
+    coef = _coefficients(_lanes_vehicle(vehicle, k_s.shape, dtype), k_s, b_s, dt, hold=hold,
+                         comfort=comfort, dtype=dtype)
     roads = roads.astype(dtype)
+    u_t = roads.T[:, :, None]  # (T, R, 1): one sample per road, shared by all designs
     shape = (roads.shape[0], k_s.shape[0])
-    u_t = roads.T[:, :, None]
-    xi0 = [-b * u_t[0] + jnp.zeros(shape, dtype) for b in coef.b1]
+    coef = jax.tree.map(lambda x: jnp.broadcast_to(x, shape), coef)
+    xi0 = [-b * u_t[0] for b in coef.b1]
 
     def step(xi, u):
         return _advance(coef, xi, u), jnp.stack(_outputs(coef, xi, u), -1)
@@ -598,9 +706,9 @@ def trajectories(scenario: Scenario, k_s, b_s, seeds=(0,), *, dtype=jnp.float32)
     validate_design(k_s, b_s)
     _validate_seeds(seeds)
     validate_scenario(scenario, k_s)
-    roads = road_lib.road_samples(scenario.road, seeds, scenario.speed, scenario.dt, dtype=dtype)
-    ys = _trajectory_batch(
-        jnp.asarray(k_s, dtype), jnp.asarray(b_s, dtype), roads, scenario=scenario, dtype=dtype
-    )
+    roads = _road_table(scenario, seeds, dtype)
+    ys = _trajectory_batch(scenario.vehicle, jnp.asarray(k_s, dtype), jnp.asarray(b_s, dtype),
+                           roads, jnp.asarray(scenario.dt, dtype), hold=scenario.hold,
+                           comfort=scenario.comfort, dtype=dtype)
     t = np.arange(roads.shape[1]) * scenario.dt
     return t, np.asarray(roads), np.asarray(jnp.moveaxis(ys, 0, 2))

@@ -27,21 +27,23 @@ import numpy as np
 from jax import lax
 
 from qcm_jax import road as road_lib
+from qcm_jax.types import LANES, STATUS_NONFINITE, STATUS_OK, Metrics, Scenario, Vehicle
 from qcm_jax.vehicle import power_gains
 from qcm_jax.weighting import wk_response
 
 __all__ = ["harmonic_frequencies_hz", "spectral_rms", "spectral_metrics"]
 
 
-def harmonic_frequencies_hz(scenario) -> tuple[np.ndarray, np.ndarray]:
-    """(f_i in Hz, A_i in m) of the road the time-domain simulation drives over, float64."""
+def harmonic_frequencies_hz(scenario, *, xp=np) -> tuple[np.ndarray, np.ndarray]:
+    """(f_i in Hz, A_i in m) of the road the time-domain simulation drives over, float64
+    (``xp=jnp``: the amplitudes as a JAX array, where the road's roughness is traced)."""
     _, length = road_lib.road_grid(scenario.road, scenario.speed, scenario.dt)
-    amps = road_lib.harmonic_amplitudes(scenario.road, length)
+    amps = road_lib.harmonic_amplitudes(scenario.road, length, xp=xp)
     n = np.arange(1, amps.shape[0] + 1) / length
     return n * scenario.speed, amps
 
 
-@partial(jax.jit, static_argnames=("vehicle", "weighted"))
+@partial(jax.jit, static_argnames=("weighted",))
 def spectral_rms(k_s, b_s, freqs_hz, amplitudes, *, vehicle, weighted: bool = False):
     """Steady-state RMS of [z̈_s, F_dyn, travel] for each design.
 
@@ -54,7 +56,7 @@ def spectral_rms(k_s, b_s, freqs_hz, amplitudes, *, vehicle, weighted: bool = Fa
         k_s, b_s: ``(n_designs,)`` N/m and N·s/m.
         freqs_hz: ``(N,)`` road harmonics' temporal frequencies, Hz.
         amplitudes: ``(N,)`` their amplitudes A_i, m.
-        vehicle: :class:`~qcm_jax.vehicle.Vehicle` (static).
+        vehicle: :class:`~qcm_jax.types.Vehicle` (data: its fields may be traced).
         weighted: apply ISO 2631-1 W_k to the acceleration.
 
     Returns:
@@ -80,8 +82,8 @@ def spectral_rms(k_s, b_s, freqs_hz, amplitudes, *, vehicle, weighted: bool = Fa
     return tuple(jnp.sqrt(x) for x in sums)
 
 
-@partial(jax.jit, static_argnames=("vehicle", "weighted"))
-def _spectral_batch(k_s, b_s, freqs_hz, amplitudes, *, vehicle, weighted):
+@partial(jax.jit, static_argnames=("weighted",))
+def _spectral_batch(k_s, b_s, freqs_hz, amplitudes, vehicle, *, weighted):
     return jnp.stack(spectral_rms(k_s, b_s, freqs_hz, amplitudes, vehicle=vehicle,
                                   weighted=weighted))
 
@@ -89,10 +91,21 @@ def _spectral_batch(k_s, b_s, freqs_hz, amplitudes, *, vehicle, weighted):
 @functools.lru_cache(maxsize=32)
 def _harmonics(road, speed: float, dt: float, dtype):
     """The road's harmonics as device arrays, made once per road/speed/dtype."""
-    from qcm_jax.simulate import Scenario
-
     freqs, amps = harmonic_frequencies_hz(Scenario(road=road, speed=speed, dt=dt))
     return jnp.asarray(freqs, dtype), jnp.asarray(amps, dtype)
+
+
+def _vehicle_data(vehicle: Vehicle, dtype) -> Vehicle:
+    """The vehicle as arrays of ``dtype`` (F_stat resolved): one program for every vehicle."""
+    return Vehicle(*(np.asarray(x, dtype) for x in (
+        vehicle.sprung_mass, vehicle.unsprung_mass, vehicle.tyre_stiffness, vehicle.g,
+        vehicle.static_load)))
+
+
+def _pad(x, size):
+    """Pad the leading axis to ``size`` by repeating the last row (valid, finite values)."""
+    extra = size - x.shape[0]
+    return x if extra <= 0 else np.concatenate([x, np.repeat(x[-1:], extra, axis=0)], axis=0)
 
 
 def spectral_metrics(scenario, k_s, b_s, seeds, *, dtype=jnp.float32, max_batch=None):
@@ -105,8 +118,6 @@ def spectral_metrics(scenario, k_s, b_s, seeds, *, dtype=jnp.float32, max_batch=
     ``max_batch`` (default 4,096), padded to whole SIMD vectors so that every design takes the
     same instructions whatever the batch.
     """
-    from qcm_jax.simulate import LANES, STATUS_NONFINITE, STATUS_OK, Metrics, _pad
-
     dtype = np.dtype(dtype)
     freqs, amps = _harmonics(scenario.road, float(scenario.speed), float(scenario.dt), dtype)
     weighted = scenario.comfort == "weighted"
@@ -118,7 +129,7 @@ def spectral_metrics(scenario, k_s, b_s, seeds, *, dtype=jnp.float32, max_batch=
     parts = []
     for d0 in range(0, n, chunk):
         ks, bs = (_pad(x[d0 : d0 + chunk], chunk) for x in (k_s, b_s))
-        parts.append(_spectral_batch(ks, bs, freqs, amps, vehicle=scenario.vehicle,
+        parts.append(_spectral_batch(ks, bs, freqs, amps, _vehicle_data(scenario.vehicle, dtype),
                                      weighted=weighted))
     acc, fdyn, travel = np.concatenate([np.asarray(p) for p in parts], axis=1)[:, :n]
     n_seeds = len(np.atleast_1d(seeds))

@@ -14,10 +14,11 @@ with F_dyn = k_p (h − z_p) the dynamic tyre force (positive = more load on the
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
+
+from qcm_jax.types import Vehicle
 
 __all__ = [
     "Vehicle",
@@ -34,33 +35,6 @@ __all__ = [
 ]
 
 OUTPUT_NAMES = ("acc", "fdyn", "travel")
-
-
-class Vehicle(NamedTuple):
-    """Quarter-car parameters that are not design variables (paper Table 4).
-
-    Attributes:
-        sprung_mass: m_s, kg (a quarter of the body).
-        unsprung_mass: m_p, kg (wheel, tyre, half-axle).
-        tyre_stiffness: k_p, N/m.
-        g: gravitational acceleration used for the static load, m/s². The paper's 625 N limit is
-            25 % of m_s·g with g = 10 m/s².
-        static_force: F_stat, N, the static wheel load used by the safety margin (eq. 3) and the
-            lift-off test. ``None`` means the paper's choice m_s·g (the sprung weight only).
-    """
-
-    sprung_mass: float = 250.0
-    unsprung_mass: float = 40.0
-    tyre_stiffness: float = 200_000.0
-    g: float = 10.0
-    static_force: float | None = None
-
-    @property
-    def static_load(self) -> float:
-        """F_stat in N (eq. 3): ``static_force`` or, by default, m_s·g as in the paper."""
-        if self.static_force is not None:
-            return float(self.static_force)
-        return float(self.sprung_mass) * float(self.g)
 
 
 PAPER_VEHICLE = Vehicle()

@@ -14,9 +14,9 @@ from qcm_jax import road as road_lib
 from qcm_jax.simulate import (
     Scenario,
     _coefficients,
+    _lanes_vehicle,
     _pack,
     batch_metrics,
-    drive,
     simulate,
 )
 from qcm_jax.vehicle import stiffness_damping
@@ -53,36 +53,45 @@ def test_native_equals_scan_bit_for_bit(comfort, transient, dtype):
     assert np.isfinite(got.acc_rms).all() and (got.liftoff_fraction >= 0).all()
 
 
-def _inputs(k_s, b_s, n_roads, sc, dtype=np.float32):
-    roads = drive(sc, road_lib.road_samples(sc.road, np.arange(n_roads), sc.speed, sc.dt,
-                                            dtype=dtype))
-    pack, mask = _pack(_coefficients(sc, jnp.asarray(k_s, dtype), jnp.asarray(b_s, dtype),
-                                     np.dtype(dtype)))
-    return np.asarray(pack), np.asarray(roads), mask
+def _inputs(k_s, b_s, sc, dtype=np.float32):
+    veh = _lanes_vehicle(sc.vehicle, (len(k_s),), dtype)
+    coef = _coefficients(veh, jnp.asarray(k_s, dtype), jnp.asarray(b_s, dtype), sc.dt,
+                         hold=sc.hold, comfort=sc.comfort, dtype=np.dtype(dtype))
+    pack, mask = _pack(coef, veh.static_force)
+    return np.asarray(pack), mask
 
 
 @needs_native
-def test_native_result_independent_of_batch_position_and_threads(monkeypatch):
-    # Any number of designs (partial SIMD vectors included), any number of roads (partial road
-    # groups included), any thread count: a simulation's numbers are its own. (The inputs are
-    # made once and sliced: this checks the kernel, not XLA's coefficients or roads.)
+def test_native_result_independent_of_batch_position_roads_and_threads(monkeypatch):
+    # Any number of simulations (partial SIMD vectors included), any mix of roads (a block on
+    # one road takes the broadcast path, a mixed block the gathered tile: same numbers), any
+    # thread count, any buffer length past n_valid: a simulation's numbers are its own. (The
+    # inputs are made once and sliced: this checks the kernel, not the coefficients or roads.)
     sc = PAPER._replace(road=PAPER.road._replace(length=30.0))
-    pack, roads, mask = _inputs(*_designs(37, seed=1), 3, sc)
+    pack, mask = _inputs(*_designs(37, seed=1), sc)
+    roads = np.asarray(road_lib.road_samples(sc.road, np.arange(3), sc.speed, sc.dt))
+    n_t = roads.shape[1]
 
-    def stats(cols, rows):
-        out = native.recurrence(jnp.asarray(pack[:, cols]), jnp.asarray(roads[rows]), n_states=4,
-                                n_outputs=3, c_mask=mask, n_settle=7,
-                                f_static=sc.vehicle.static_load)
+    def stats(cols, road_of, table=roads, sizes=(7, n_t)):
+        out = native.recurrence(jnp.asarray(pack[:, cols]), jnp.asarray(table),
+                                jnp.asarray(road_of, jnp.int32), jnp.asarray(sizes, jnp.int32),
+                                n_states=4, n_outputs=3, c_mask=mask)
         return np.asarray(out)
 
-    full = stats(slice(None), slice(None))
-    assert full.shape == (5, 3, 37)
+    # Reference: every simulation alone (one lane, one road).
+    ref = np.stack([np.stack([stats([d], [r])[:, 0] for d in range(37)], -1) for r in range(3)],
+                   1)  # (5, roads, designs)
+    grid_of = np.repeat(np.arange(3), 37)
+    cols = np.tile(np.arange(37), 3)
     for threads in (1, 2, 5):
         monkeypatch.setattr(native, "threads", lambda t=threads: t)
-        np.testing.assert_array_equal(stats(slice(None), slice(None)), full)
-        np.testing.assert_array_equal(stats(slice(20, 25), slice(None)), full[:, :, 20:25])
-        np.testing.assert_array_equal(stats(slice(36, 37), slice(2, 3)), full[:, 2:, 36:])
-        np.testing.assert_array_equal(stats(slice(0, 17), slice(1, 3)), full[:, 1:, :17])
+        np.testing.assert_array_equal(stats(cols, grid_of), ref.reshape(5, -1))
+        mixed = np.random.default_rng(threads).permutation(cols.size)
+        np.testing.assert_array_equal(stats(cols[mixed], grid_of[mixed]),
+                                      ref.reshape(5, -1)[:, mixed])
+        np.testing.assert_array_equal(stats(slice(20, 25), [2] * 5), ref[:, 2, 20:25])
+    longer = np.pad(roads, ((0, 0), (0, 100)), constant_values=np.nan)
+    np.testing.assert_array_equal(stats(cols, grid_of, longer), ref.reshape(5, -1))
 
 
 @needs_native

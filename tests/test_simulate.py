@@ -5,13 +5,16 @@ import scipy.signal
 import jax.numpy as jnp
 from qcm_jax import road as road_lib
 from qcm_jax.simulate import (
-    _chunk_shape,
     STATUS_NONFINITE,
     STATUS_OK,
     Scenario,
-    _run_batch,
+    _plan,
+    _run_lanes,
+    batch_metrics,
+    n_inputs,
     plant,
     simulate,
+    step_bucket,
     trajectories,
 )
 from qcm_jax.vehicle import PAPER_VEHICLE, stiffness_damping
@@ -150,9 +153,42 @@ def test_a_simulation_never_depends_on_its_batch(n_designs, max_batch):
 def test_second_call_does_not_recompile():
     k_s, b_s = DESIGNS
     simulate(PAPER, k_s, b_s, [0, 1])
-    before = _run_batch._cache_size()
+    before = _run_lanes._cache_size()
     simulate(PAPER, k_s * 1.1, b_s * 0.9, [5, 6])
-    assert _run_batch._cache_size() == before
+    assert _run_lanes._cache_size() == before
+
+
+def test_new_physics_compiles_no_new_kernel():
+    # Masses, tyre, static load, road roughness, ISO class, time step and transient mode are
+    # data: one kernel program serves them all (the step count is bucketed).
+    sc = PAPER._replace(road=PAPER.road._replace(length=20.0))
+    k_s, b_s = DESIGNS
+    simulate(sc, k_s, b_s, [0, 1])
+    before = _run_lanes._cache_size()
+    for change in ({"vehicle": PAPER_VEHICLE._replace(sprung_mass=260.0)},
+                   {"vehicle": PAPER_VEHICLE._replace(tyre_stiffness=180e3, static_force=3e3)},
+                   {"road": sc.road._replace(k=3.0)},
+                   {"road": sc.road._replace(iso_class="C")},
+                   {"transient": "discard", "settle_time": 0.002}):  # same step bucket
+        simulate(sc._replace(**change), k_s, b_s, [0, 1])
+    assert _run_lanes._cache_size() == before
+    a, b = (sc._replace(speed=v) for v in (30.0, 29.9))  # step counts 0.3 % apart
+    assert step_bucket(n_inputs(a)) == step_bucket(n_inputs(b))
+    simulate(a, k_s, b_s, [0, 1])
+    simulate(b, k_s, b_s, [0, 1])
+    assert _run_lanes._cache_size() == before
+
+
+def test_physical_parameters_are_data_not_constants():
+    # The same numbers as a fresh scenario built with those values (no stale compiled
+    # constant), and the parameter matters.
+    k_s, b_s = DESIGNS
+    sc = PAPER._replace(road=PAPER.road._replace(length=20.0))
+    heavy = sc._replace(vehicle=PAPER_VEHICLE._replace(sprung_mass=400.0))
+    base, alt = (simulate(s, k_s[1:], b_s[1:], [0, 1], dtype=jnp.float64) for s in (sc, heavy))
+    assert not np.allclose(base.acc_rms, alt.acc_rms, rtol=1e-3)
+    rms, _, _ = _lsim_rms(heavy, k_s[2], b_s[2], 1)
+    np.testing.assert_allclose(alt.acc_rms[1, 1], rms[0], rtol=1e-6)
 
 
 def test_no_suspension_means_no_body_motion():
@@ -165,8 +201,7 @@ def test_nonfinite_is_reported_per_simulation():
     k_s, b_s = DESIGNS
     roads = road_lib.road_samples(PAPER.road, [0, 1], PAPER.speed, PAPER.dt)
     roads = roads.at[1, 100].set(jnp.nan)
-    m = _run_batch(jnp.asarray(k_s, jnp.float32), jnp.asarray(b_s, jnp.float32), roads,
-                   scenario=PAPER, n_settle=0, dtype=np.dtype(np.float32), unroll=1)
+    m = batch_metrics(PAPER, jnp.asarray(k_s, jnp.float32), jnp.asarray(b_s, jnp.float32), roads)
     assert (np.asarray(m.status[0]) == STATUS_OK).all()
     assert (np.asarray(m.status[1]) == STATUS_NONFINITE).all()
 
@@ -220,17 +255,20 @@ def test_float64_needs_x64(monkeypatch):
 
 @pytest.mark.parametrize("n_roads, n_designs", [(1, 1), (10, 10_000), (10, 1_000), (8, 4096),
                                                 (1000, 1), (257, 3), (3, 48_000), (32, 1005),
-                                                (10, 300), (2, 257), (4, 4097)])
+                                                (10, 300), (2, 257), (4, 4097), (100_000, 1)])
 @pytest.mark.parametrize("per_device", [16, 32])
 def test_chunks_are_whole_lanes_with_little_padding(n_roads, n_designs, per_device):
     max_batch = 4096 * per_device // 16
-    roads, designs = _chunk_shape(n_roads, n_designs, max_batch, per_device)
-    assert roads >= 2 and designs % per_device == 0
-    assert roads * designs <= max_batch
-    n_chunks = -(-n_roads // roads) * -(-n_designs // designs)
-    padded = n_chunks * roads * designs
-    # Beyond what lanes and the 2-road minimum force, at most 1/16 of an octave on a single
-    # chunk, or a few percent when the grid needs several chunks.
-    least = max(2, n_roads) * -(-n_designs // per_device) * per_device
-    assert padded <= (1.125 * least + roads * per_device if n_chunks == 1
-                      else 1.06 * least + roads * per_device)
+    n_samples = 8448
+    plan = _plan(n_roads, n_designs, max_batch, per_device, n_samples)
+    total = n_roads * n_designs
+    assert plan.lanes % per_device == 0 and plan.lanes <= max(max_batch, per_device)
+    assert plan.chunks * plan.lanes >= total > (plan.chunks - 1) * plan.lanes
+    # A chunk's roads fit its table, and the table fits the road memory cap.
+    assert plan.rows >= min(n_roads, (plan.lanes - 1) // n_designs + 2)
+    assert plan.rows * n_samples <= max(2 * n_samples, 1 << 25)
+    # Padding: whole vectors, plus at most 1/16 of an octave on a single chunk, or a few
+    # percent when the grid needs several chunks.
+    least = -(-total // per_device) * per_device
+    padded = plan.chunks * plan.lanes
+    assert padded <= (1.125 * least if plan.chunks == 1 else 1.03 * least + per_device)

@@ -1,34 +1,39 @@
 // The time-domain kernel of qcm_jax as an XLA FFI custom call (CPU).
 //
-// It computes exactly what simulate.batch_metrics's lax.scan computes: for every road r and
-// design d, the shifted FOH recurrence
+// It computes exactly what simulate.lane_metrics's lax.scan computes: for every simulation s
+// (its own coefficients, its own road u = roads[road_of[s]]), the shifted FOH recurrence
 //
 //     ξ_0 = −B_1 u_0,   y_k = C ξ_k + (C B_1 + D) u_k,   ξ_{k+1} = A_d ξ_k + (A_d B_1 + B_0) u_k,
 //
-// and, over the measured samples k ≥ n_settle, the running statistics Σ y_m² (every output),
-// max |F_dyn| and the number of samples with F_dyn < −F_static. What differs is where the
-// state lives: XLA:CPU compiles the scan body into one loop per carried array, so every time
-// step reloads the whole carry and every per-design coefficient from cache; here W designs (one
-// SIMD vector: 16 float32 or 8 float64 lanes) × ROADS roads are advanced through all time steps
-// with the state and the statistics in registers, and the coefficients are read from L1.
+// and, over the measured samples n_settle ≤ k < n_valid, the running statistics Σ y_m² (every
+// output), max |F_dyn| and the number of samples with F_dyn < −F_stat. What differs is where
+// the state lives: XLA:CPU compiles the scan body into one loop per carried array, so every
+// time step reloads the whole carry and every coefficient from cache; here W simulations (one
+// SIMD vector: 16 float32 or 8 float64 lanes) are advanced through all time steps with the
+// state and the statistics in registers, and the coefficients are read from L1.
+//
+// Everything physical is data: the coefficients (from any vehicle, design and time step), the
+// static load and the road. The step counts are data too (``sizes``), so the roads buffer may
+// be longer than n_valid (a shape bucket): the samples past n_valid are never read.
 //
 // The system's shape is fixed at build time (qcm_jax/native.py compiles one library per shape):
 //   QCM_N      number of states (4, or 12 with the W_k comfort filter)
 //   QCM_M      number of outputs (3: z̈_s, F_dyn, travel); output 1 is F_dyn
 //   QCM_CMASK  bit m*N + j set where C[m][j] is structurally nonzero (zeros are skipped, as the
 //              lax.scan kernel skips them)
-//   QCM_ROADS  roads advanced together per design vector (they share the coefficients)
 //
 // Determinism: every lane of every vector runs the same instructions, a partial last vector is
 // run on a padded copy, the split over threads only decides who runs a block, and every worker
 // thread takes the calling thread's floating-point environment (rounding, and the flushing of
-// denormals XLA sets up), so a simulation's result does not depend on the batch it is in or on
-// the thread count.
+// denormals XLA sets up), so a simulation's result does not depend on the batch it is in, on
+// the other simulations' roads or on the thread count.
 //
-// Inputs:  roads (n_roads, T); coef (K, n_designs) with rows, in order,
-//          A_d (N×N, row-major), g = A_d B_1 + B_0 (N), B_1 (N), C (M×N, row-major), C B_1 + D (M).
-// Output:  stats (M + 2, n_roads, n_designs): Σ y_0², …, Σ y_{M−1}², max |F_dyn|, lift-off count.
-// Attributes: n_settle (samples advanced but not measured), f_static (N), threads.
+// Inputs:  roads (n_roads, T); road_of (S,) int32 row of each simulation's road;
+//          coef (K, S) with rows, in order, A_d (N×N, row-major), g = A_d B_1 + B_0 (N),
+//          B_1 (N), C (M×N, row-major), C B_1 + D (M), F_stat (1);
+//          sizes (2,) int32: n_settle (samples advanced, not measured), n_valid (samples used).
+// Output:  stats (M + 2, S): Σ y_0², …, Σ y_{M−1}², max |F_dyn|, lift-off count.
+// Attribute: threads.
 
 #include <algorithm>
 #include <cfenv>
@@ -42,21 +47,21 @@
 
 namespace ffi = xla::ffi;
 
-#if !defined(QCM_N) || !defined(QCM_M) || !defined(QCM_CMASK) || !defined(QCM_ROADS)
-#error "build with -DQCM_N=… -DQCM_M=… -DQCM_CMASK=… -DQCM_ROADS=… (see qcm_jax/native.py)"
+#if !defined(QCM_N) || !defined(QCM_M) || !defined(QCM_CMASK)
+#error "build with -DQCM_N=… -DQCM_M=… -DQCM_CMASK=… (see qcm_jax/native.py)"
 #endif
 
 namespace {
 
 constexpr int N = QCM_N;
 constexpr int M = QCM_M;
-constexpr int R = QCM_ROADS;
 constexpr unsigned long long CMASK = QCM_CMASK;
 constexpr int kFdyn = 1;
 constexpr int kStats = M + 2;
 // Row offsets in coef.
 constexpr int kA = 0, kG = N * N, kB1 = kG + N, kC = kB1 + N, kDu = kC + M * N;
-constexpr int K = kDu + M;
+constexpr int kFstat = kDu + M;
+constexpr int K = kFstat + 1;
 
 constexpr bool nonzero(int m, int j) { return (CMASK >> (m * N + j)) & 1ULL; }
 
@@ -68,91 +73,103 @@ struct Simd {
   typedef I IV __attribute__((vector_size(64)));
 };
 
-// One block: designs d0 … d0+W−1 (padded with the last design) × roads r0 … r0+R−1 (padded
-// with the last road). Padded lanes and roads are computed and not stored.
+// One block: simulations s0 … s0+W−1, one per SIMD lane (a partial last block is padded with
+// its last simulation; padded lanes are computed and not stored). Every lane has its own
+// coefficients and its own road. Where all lanes drive the same road (a design grid), the road
+// sample is a broadcast scalar; otherwise (Monte Carlo over roads, any mix) the lanes' samples
+// are gathered into a lane-interleaved tile of kTile steps first. Both feed the same vector
+// arithmetic, so a simulation's result does not depend on which path its block took.
+constexpr int64_t kTile = 64;
+
 template <typename T>
-void run_block(const T* roads, int64_t n_roads, int64_t n_t, const T* coef, int64_t n_designs,
-               int64_t r0, int64_t d0, int64_t n_settle, T f_static, T* out) {
+void run_block(const T* roads, int64_t n_t, const int32_t* road_of, const T* coef,
+               int64_t n_sims, int64_t s0, int64_t n_settle, int64_t n_valid, T* out) {
   using V = typename Simd<T>::V;
   using IV = typename Simd<T>::IV;
   constexpr int W = Simd<T>::W;
 
   V c[K];
-  for (int k = 0; k < K; ++k)
-    for (int l = 0; l < W; ++l) c[k][l] = coef[k * n_designs + std::min<int64_t>(d0 + l, n_designs - 1)];
+  const T* u[W];
+  bool uniform = true;
+  for (int l = 0; l < W; ++l) {
+    const int64_t s = std::min<int64_t>(s0 + l, n_sims - 1);
+    for (int k = 0; k < K; ++k) c[k][l] = coef[k * n_sims + s];
+    u[l] = roads + static_cast<int64_t>(road_of[s]) * n_t;
+    uniform = uniform && u[l] == u[0];
+  }
+  const V threshold = -c[kFstat];
 
-  const T* u[R];
-  for (int r = 0; r < R; ++r) u[r] = roads + std::min<int64_t>(r0 + r, n_roads - 1) * n_t;
+  V x[N];
+  V u0;
+  for (int l = 0; l < W; ++l) u0[l] = u[l][0];
+  for (int i = 0; i < N; ++i) x[i] = -c[kB1 + i] * u0;
 
-  V x[R][N];
-  for (int r = 0; r < R; ++r)
-    for (int i = 0; i < N; ++i) x[r][i] = -c[kB1 + i] * u[r][0];
+  V sums[M] = {};
+  V fmax = {};
+  IV lift = {};
 
-  auto advance = [&](V (&xr)[N], T ut) {
+  auto advance = [&](V ut) {
     V nx[N];
 #pragma GCC unroll 16
     for (int i = 0; i < N; ++i) {
       V s = c[kG + i] * ut;
 #pragma GCC unroll 16
-      for (int j = 0; j < N; ++j) s = s + c[kA + i * N + j] * xr[j];
+      for (int j = 0; j < N; ++j) s = s + c[kA + i * N + j] * x[j];
       nx[i] = s;
     }
 #pragma GCC unroll 16
-    for (int i = 0; i < N; ++i) xr[i] = nx[i];
+    for (int i = 0; i < N; ++i) x[i] = nx[i];
+  };
+  auto measure = [&](V ut) {
+#pragma GCC unroll 4
+    for (int m = 0; m < M; ++m) {
+      V y = c[kDu + m] * ut;
+#pragma GCC unroll 16
+      for (int j = 0; j < N; ++j)
+        if (nonzero(m, j)) y = y + c[kC + m * N + j] * x[j];
+      sums[m] = sums[m] + y * y;
+      if (m == kFdyn) {
+        V a = y < 0 ? -y : y;
+        fmax = fmax >= a ? fmax : a;  // a NaN propagates
+        lift -= (y < threshold);      // true is −1
+      }
+    }
+    advance(ut);
+  };
+  auto step = [&](int64_t t, V ut) {
+    if (t < n_settle) advance(ut); else measure(ut);
   };
 
-  for (int64_t t = 0; t < n_settle; ++t)
-#pragma GCC unroll 8
-    for (int r = 0; r < R; ++r) advance(x[r], u[r][t]);
-
-  const T threshold = -f_static;
-  V sums[R][M] = {};
-  V fmax[R] = {};
-  IV lift[R] = {};
-  for (int64_t t = n_settle; t < n_t; ++t) {
-#pragma GCC unroll 8
-    for (int r = 0; r < R; ++r) {
-      const T ut = u[r][t];
-#pragma GCC unroll 4
-      for (int m = 0; m < M; ++m) {
-        V y = c[kDu + m] * ut;
-#pragma GCC unroll 16
-        for (int j = 0; j < N; ++j)
-          if (nonzero(m, j)) y = y + c[kC + m * N + j] * x[r][j];
-        sums[r][m] = sums[r][m] + y * y;
-        if (m == kFdyn) {
-          V a = y < 0 ? -y : y;
-          fmax[r] = fmax[r] >= a ? fmax[r] : a;  // a NaN propagates
-          lift[r] -= (y < threshold);            // true is −1
-        }
-      }
-      advance(x[r], ut);
+  if (uniform) {
+    const T* r = u[0];
+    for (int64_t t = 0; t < n_settle; ++t) advance(V{} + r[t]);
+    for (int64_t t = n_settle; t < n_valid; ++t) measure(V{} + r[t]);
+  } else {
+    V tile[kTile];
+    for (int64_t t0 = 0; t0 < n_valid; t0 += kTile) {
+      const int64_t n = std::min<int64_t>(kTile, n_valid - t0);
+      for (int l = 0; l < W; ++l)
+        for (int64_t k = 0; k < n; ++k) tile[k][l] = u[l][t0 + k];
+      for (int64_t k = 0; k < n; ++k) step(t0 + k, tile[k]);
     }
   }
 
-  for (int r = 0; r < R; ++r) {
-    if (r0 + r >= n_roads) break;
-    for (int l = 0; l < W && d0 + l < n_designs; ++l) {
-      T* o = out + (r0 + r) * n_designs + d0 + l;
-      const int64_t plane = n_roads * n_designs;
-      for (int m = 0; m < M; ++m) o[m * plane] = sums[r][m][l];
-      o[M * plane] = fmax[r][l];
-      o[(M + 1) * plane] = static_cast<T>(lift[r][l]);
-    }
+  for (int l = 0; l < W && s0 + l < n_sims; ++l) {
+    T* o = out + s0 + l;
+    for (int m = 0; m < M; ++m) o[m * n_sims] = sums[m][l];
+    o[M * n_sims] = fmax[l];
+    o[(M + 1) * n_sims] = static_cast<T>(lift[l]);
   }
 }
 
 template <typename T>
-void run_all(const T* roads, int64_t n_roads, int64_t n_t, const T* coef, int64_t n_designs,
-             int64_t n_settle, T f_static, T* out, int64_t threads) {
+void run_all(const T* roads, int64_t n_t, const int32_t* road_of, const T* coef,
+             int64_t n_sims, int64_t n_settle, int64_t n_valid, T* out, int64_t threads) {
   constexpr int W = Simd<T>::W;
-  const int64_t blocks = (n_designs + W - 1) / W;
-  const int64_t groups = (n_roads + R - 1) / R;
-  const int64_t tasks = blocks * groups;
+  const int64_t tasks = (n_sims + W - 1) / W;
   auto work = [&](int64_t begin, int64_t end) {
     for (int64_t task = begin; task < end; ++task)
-      run_block<T>(roads, n_roads, n_t, coef, n_designs, (task % groups) * R,
-                   (task / groups) * W, n_settle, f_static, out);
+      run_block<T>(roads, n_t, road_of, coef, n_sims, task * W, n_settle, n_valid, out);
   };
   const int64_t n = std::max<int64_t>(1, std::min<int64_t>(threads, tasks));
   if (n == 1) {
@@ -178,21 +195,29 @@ void run_all(const T* roads, int64_t n_roads, int64_t n_t, const T* coef, int64_
 }
 
 template <ffi::DataType DT>
-ffi::Error Recurrence(ffi::Buffer<DT> roads, ffi::Buffer<DT> coef, ffi::ResultBuffer<DT> stats,
-                      int64_t n_settle, double f_static, int64_t threads) {
+ffi::Error Recurrence(ffi::Buffer<DT> roads, ffi::Buffer<ffi::S32> road_of,
+                      ffi::Buffer<DT> coef, ffi::Buffer<ffi::S32> sizes,
+                      ffi::ResultBuffer<DT> stats, int64_t threads) {
   using T = ffi::NativeType<DT>;
   auto rd = roads.dimensions();
   auto cd = coef.dimensions();
   auto od = stats->dimensions();
-  if (rd.size() != 2 || cd.size() != 2 || od.size() != 3)
-    return ffi::Error::InvalidArgument("qcm recurrence: roads (R, T), coef (K, D), stats (S, R, D)");
-  const int64_t n_roads = rd[0], n_t = rd[1], n_designs = cd[1];
-  if (cd[0] != K || od[0] != kStats || od[1] != n_roads || od[2] != n_designs)
+  if (rd.size() != 2 || cd.size() != 2 || od.size() != 2 || road_of.element_count() != cd[1] ||
+      sizes.element_count() != 2)
+    return ffi::Error::InvalidArgument(
+        "qcm recurrence: roads (R, T), road_of (S,), coef (K, S), sizes (2,), stats (St, S)");
+  const int64_t n_roads = rd[0], n_t = rd[1], n_sims = cd[1];
+  if (cd[0] != K || od[0] != kStats || od[1] != n_sims)
     return ffi::Error::InvalidArgument("qcm recurrence: shapes do not match the built system");
-  if (n_settle < 0 || n_settle >= n_t || n_roads < 1 || n_designs < 1)
-    return ffi::Error::InvalidArgument("qcm recurrence: need 0 <= n_settle < T and a batch");
-  run_all<T>(roads.typed_data(), n_roads, n_t, coef.typed_data(), n_designs, n_settle,
-             static_cast<T>(f_static), stats->typed_data(), threads);
+  const int32_t* idx = road_of.typed_data();
+  const int64_t n_settle = sizes.typed_data()[0], n_valid = sizes.typed_data()[1];
+  if (n_settle < 0 || n_settle >= n_valid || n_valid > n_t || n_roads < 1 || n_sims < 1)
+    return ffi::Error::InvalidArgument("qcm recurrence: need 0 <= n_settle < n_valid <= T");
+  for (int64_t s = 0; s < n_sims; ++s)
+    if (idx[s] < 0 || idx[s] >= n_roads)
+      return ffi::Error::InvalidArgument("qcm recurrence: a road index is out of range");
+  run_all<T>(roads.typed_data(), n_t, idx, coef.typed_data(), n_sims, n_settle, n_valid,
+             stats->typed_data(), threads);
   return ffi::Error::Success();
 }
 
@@ -201,10 +226,10 @@ ffi::Error Recurrence(ffi::Buffer<DT> roads, ffi::Buffer<DT> coef, ffi::ResultBu
 #define QCM_BIND(DT)                        \
   ffi::Ffi::Bind()                          \
       .Arg<ffi::Buffer<DT>>()               \
+      .Arg<ffi::Buffer<ffi::S32>>()         \
       .Arg<ffi::Buffer<DT>>()               \
+      .Arg<ffi::Buffer<ffi::S32>>()         \
       .Ret<ffi::Buffer<DT>>()               \
-      .Attr<int64_t>("n_settle")            \
-      .Attr<double>("f_static")             \
       .Attr<int64_t>("threads")
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(QcmRecurrenceF32, Recurrence<ffi::F32>, QCM_BIND(ffi::F32));
