@@ -1,7 +1,9 @@
 """Test configuration: 64-bit JAX is on for the whole suite (as diffrax/equinox do).
 
 Library code never relies on the default dtype: every simulation names its dtype, so float32
-runs stay float32 here and float64 references are available to every test.
+runs stay float32 here and float64 references are available to every test. What x64 does
+change (NSGA-II's random stream, the dtype of what is left to JAX's default) is what CLI users
+do not run: the ``x64`` fixture runs a test in both settings (tests/test_float32_path.py).
 """
 
 import os
@@ -10,3 +12,18 @@ os.environ.setdefault("XLA_FLAGS", "")
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(params=[False, True], ids=["x64-off", "x64-on"])
+def x64(request):
+    """Run a test both as CLI users run (x64 off: float32 by default, and NSGA-II's random
+    stream in float32) and as the rest of the suite does (x64 on); yields the setting."""
+    before = bool(jax.config.jax_enable_x64)
+    jax.config.update("jax_enable_x64", request.param)
+    try:
+        yield request.param
+    finally:
+        jax.config.update("jax_enable_x64", before)

@@ -1,0 +1,74 @@
+"""The path every CLI user runs: float32 with ``jax_enable_x64`` off (conftest turns it on for
+the rest of the suite). Each check runs with x64 off and on (the ``x64`` fixture)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from qcm_jax import cli, nsga2, simulate
+from qcm_jax.simulate import Scenario
+
+SMALL_OPTIMIZE = ["optimize", "--pop", "8", "--generations", "3", "--no-grid", "--no-figures",
+                  "--no-polish", "--quiet", "--length", "30"]
+
+
+@pytest.fixture(scope="module")
+def fresh_process_metrics():
+    """acc_rms and fdyn_rms bytes (hex) of a float32 simulation in a fresh process, where x64
+    is off as for CLI users."""
+    code = ("import numpy as np; from qcm_jax import simulate; from qcm_jax.simulate import "
+            "Scenario; s = Scenario()._replace(road=Scenario().road._replace(length=30.0)); "
+            "m = simulate(s, np.array([9870.0, 2.5e4]), np.array([623.0, 1.5e3]), [0, 1], "
+            "dtype=np.float32); print(m.acc_rms.tobytes().hex(), m.fdyn_rms.tobytes().hex())")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300, check=True)
+    return done.stdout.split()
+
+
+def test_float32_simulation_does_not_depend_on_x64(x64, fresh_process_metrics):
+    scenario = Scenario()._replace(road=Scenario().road._replace(length=30.0))
+    got = simulate(scenario, np.array([9870.0, 2.5e4]), np.array([623.0, 1.5e3]), [0, 1],
+                   dtype=np.float32)
+    assert got.acc_rms.dtype == np.float32
+    acc, fdyn = fresh_process_metrics
+    assert np.asarray(got.acc_rms).tobytes().hex() == acc
+    assert np.asarray(got.fdyn_rms).tobytes().hex() == fdyn
+
+
+def test_nsga2_float32_is_deterministic_and_sane(x64):
+    def zdt1(x):
+        g = 1 + 9 * x[:, 1:].mean(axis=1)
+        return np.stack([x[:, 0], g * (1 - np.sqrt(x[:, 0] / g))], axis=-1)
+
+    import jax.numpy as jnp
+
+    def objective(x):
+        g = 1 + 9 * jnp.mean(x[:, 1:], axis=1)
+        return jnp.stack([x[:, 0], g * (1 - jnp.sqrt(x[:, 0] / g))], axis=-1)
+
+    runs = [nsga2.minimize(objective, np.zeros(5), np.ones(5), pop_size=40, n_generations=60,
+                           seed=3) for _ in range(2)]
+    np.testing.assert_array_equal(runs[0].x, runs[1].x)
+    x, f = np.asarray(runs[0].x), np.asarray(runs[0].f)
+    assert x.dtype == np.float32 and ((x >= 0) & (x <= 1)).all()
+    np.testing.assert_allclose(f, zdt1(x.astype(np.float64)), rtol=1e-4, atol=1e-5)
+    assert f[:, 1].min() < 1.0 and len(f) >= 5  # it went somewhere in 60 generations
+
+
+def test_optimize_in_process_is_what_the_console_script_writes(x64, tmp_path):
+    """With x64 off the suite's in-process CLI is byte for byte the user's console script; with
+    it on, NSGA-II draws another random stream (documented in the README), so only the
+    x64-off run is compared."""
+    inside = tmp_path / "inside"
+    assert cli.main([*SMALL_OPTIMIZE, "--out", str(inside)]) == 0
+    if x64:
+        assert (inside / "pareto.csv").exists()
+        return
+    script = tmp_path / "script"
+    subprocess.run([sys.executable, "-m", "qcm_jax", *SMALL_OPTIMIZE, "--out", str(script)],
+                   check=True, timeout=300, capture_output=True)
+    assert (inside / "pareto.csv").read_bytes() == (script / "pareto.csv").read_bytes()
