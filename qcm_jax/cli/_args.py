@@ -12,6 +12,7 @@ import numpy as np
 from qcm_jax.errors import InputError, input_errors
 
 PROG = "qcm-jax"
+CACHE_MAX_MB = 1024  # the persistent XLA cache's bound (QCM_JAX_CACHE_MAX_MB)
 
 
 class UsageError(InputError):
@@ -276,7 +277,8 @@ def _compilation_cache() -> None:
     """Persistent XLA compilation cache, so a second cold start skips compiling.
 
     ``QCM_JAX_CACHE_DIR`` (default ``~/.cache/qcm_jax/xla``; ``off`` disables it); JAX's own
-    ``JAX_COMPILATION_CACHE_DIR`` wins when set.
+    ``JAX_COMPILATION_CACHE_DIR`` wins when set. The folder is bounded: JAX evicts the least
+    recently used entries beyond ``QCM_JAX_CACHE_MAX_MB`` (default 1024 MB).
     """
     import jax
 
@@ -292,6 +294,19 @@ def _compilation_cache() -> None:
     jax.config.update("jax_compilation_cache_dir", where)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    jax.config.update("jax_compilation_cache_max_size", _cache_max_bytes())
+
+
+def _cache_max_bytes() -> int:
+    """``QCM_JAX_CACHE_MAX_MB`` (default 1024) in bytes, checked (one line naming it)."""
+    text = os.environ.get("QCM_JAX_CACHE_MAX_MB", "").strip() or str(CACHE_MAX_MB)
+    try:
+        megabytes = float(text)
+    except ValueError:
+        megabytes = -1.0
+    if not (math.isfinite(megabytes) and megabytes > 0):
+        raise UsageError(f"QCM_JAX_CACHE_MAX_MB = {text!r}: expected a size in MB > 0")
+    return int(megabytes * 2**20)
 
 
 def _writer() -> bool:

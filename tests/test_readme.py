@@ -1,0 +1,30 @@
+"""The README speaks to a user: it cites the paper by its title (not a file the user does not
+have), and its timings name the machine they were measured on."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+README = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+TITLE = ("Modeling and optimizing a vehicle suspension considering user safety and comfort in an "
+         "irregular road")
+
+
+def test_the_paper_is_cited_by_its_title():
+    assert "../shared" not in README and "paper.txt" not in README
+    assert TITLE in " ".join(README.split())
+
+
+def test_timings_name_the_machine():
+    text = " ".join(README.split())
+    assert re.search(r"measured on the project's test machine: .*Xeon.*2 cores|2 cores of an "
+                     r"Intel Xeon", text)
+    # Every sentence with a duration in seconds or minutes, or a speed-up, says where.
+    sentences = re.split(r"(?<=[.;])\s+(?=[A-Z(`])", text)
+    timed = [s for s in sentences
+             if re.search(r"\d\s?s\b(?! road)|\bminutes?\b|\d×", s) and "dt" not in s
+             and "given up" not in s]  # a time-out is a setting, not a measurement
+    assert timed
+    for sentence in timed:
+        assert re.search(r"test machine|this machine|2-core", sentence), sentence[:160]
