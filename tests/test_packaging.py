@@ -30,7 +30,7 @@ def _lower_bound(name: str) -> tuple[int, ...]:
 
 
 def test_jax_lower_bound_is_what_the_code_uses():
-    # jax.shard_map is top-level from 0.7 (jax.experimental.shard_map before).
+    # 0.7 has the top-level jax.shard_map (older releases: jax.experimental.shard_map only).
     assert _lower_bound("jax") >= (0, 7, 0)
     assert _version(jax.__version__) >= _lower_bound("jax")
 
