@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from qcm_jax import criteria, io
+from qcm_jax import criteria, io, limits
 from qcm_jax.simulate import STATUS_OK, Scenario, n_steps, simulate, validate_scenario
 from qcm_jax.vehicle import stiffness_damping, validate_design
 
@@ -32,6 +32,7 @@ __all__ = [
     "STATISTICS",
     "SweepResult",
     "check_grid_size",
+    "check_sizes",
     "from_npz_arrays",
     "plan_blocks",
     "read_checkpoint_header",
@@ -45,7 +46,6 @@ __all__ = [
 DIMS = ("speed", "road_k", "seed", "f_ns", "xi")
 METRICS = ("acc_rms", "fdyn_rms", "travel_rms", "fdyn_max", "liftoff_fraction")
 STATISTICS = ("mean", "std", "p05", "p50", "p95")
-MAX_RESULT_BYTES = 4 * 1024**3  # per-seed results kept in memory
 CHECKPOINT_DIR = "checkpoint"  # inside a sweep's output folder, removed when it is finished
 _HEADER = "sweep.npz"  # the run's identity; the blocks are block_NNNNNN.npz beside it
 _KIND = "qcm_jax sweep checkpoint v1"
@@ -82,15 +82,22 @@ class SweepResult(NamedTuple):
         return (self.status != STATUS_OK).sum(axis=2)
 
 
+def check_sizes(scenario: Scenario, n_fn: int, n_xi: int, n_seeds: int, speeds,
+                n_road_k: int) -> None:
+    """Refuse, before anything is allocated, a sweep whose roads or results cannot be held
+    (:mod:`qcm_jax.limits`): every speed's road (a block's roads at a time), the whole
+    grid's per-seed results."""
+    settle = scenario.settle_time if scenario.transient == "discard" else 0.0
+    for v in speeds:
+        limits.check_road(scenario.road, float(v), scenario.dt, settle_time=settle,
+                          n_roads=min(int(n_seeds), limits.ROADS_AT_ONCE))
+    check_grid_size(len(speeds) * n_road_k * n_seeds * n_fn * n_xi, n_seeds)
+
+
 def check_grid_size(n_simulations: int, n_seeds: int) -> None:
-    """Refuse a grid whose per-seed results could not be held in memory, saying how to split."""
-    need = n_simulations * (len(METRICS) * 8 + 4)
-    if need > MAX_RESULT_BYTES:
-        raise ValueError(
-            f"grid: {n_simulations:,} simulations need {need / 1024**3:.1f} GiB for their "
-            f"per-seed results (limit {MAX_RESULT_BYTES / 1024**3:.0f} GiB); split it into "
-            f"several sweeps (e.g. ranges of --fn) or use fewer --seeds than {n_seeds}"
-        )
+    """Refuse a grid whose per-seed results could not be held in memory, saying how to split
+    (:func:`qcm_jax.limits.check_sweep`)."""
+    limits.check_sweep(n_simulations, n_simulations // max(int(n_seeds), 1))
 
 
 def run_sweep(
@@ -152,11 +159,10 @@ def run_sweep(
         raise ValueError(f"xi = {xi[(xi <= 0) | ~np.isfinite(xi)][0]:g}: must be > 0")
     if (fn_hz < 0).any() or not np.isfinite(fn_hz).all():
         raise ValueError(f"fn = {fn_hz[(fn_hz < 0) | ~np.isfinite(fn_hz)][0]:g}: must be ≥ 0")
+    check_sizes(scenario, fn_hz.size, xi.size, seeds.size, speeds, road_ks.size)
     F, X = np.meshgrid(fn_hz, xi, indexing="ij")
     k_s, b_s = stiffness_damping(scenario.vehicle.sprung_mass, F, X)
     validate_design(k_s, b_s)
-    n_total = speeds.size * road_ks.size * seeds.size * F.size
-    check_grid_size(n_total, seeds.size)
     cells = []
     for v in speeds:
         for k in road_ks:

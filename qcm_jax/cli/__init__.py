@@ -90,6 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ISO 8608 classes instead of --road-k")
     _common(p)
     p.add_argument("--no-figures", action="store_true", help="skip all figures")
+    p.add_argument("--resume", metavar="DIR", help="finish a sweep killed while writing DIR")
+    p.add_argument("--checkpoint-every", metavar="N",
+                   help="simulations per checkpointed block (default: ~2^34 time steps' worth)")
     p.set_defaults(handler=_cmd_sweep)
 
     for name, handler, help_ in (

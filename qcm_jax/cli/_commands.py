@@ -27,6 +27,7 @@ from qcm_jax.cli._args import (
     _class_ks,
     _class_letters,
     _settings_differences,
+    _whole,
 )
 
 
@@ -35,8 +36,35 @@ from qcm_jax.cli._args import (
 # ---------------------------------------------------------------------------------------------
 
 
+def _n_designs(settings) -> int:
+    """The designs ``sc.design_grid`` will build, counted before building them."""
+    d = settings["design"]
+    return len(d["ks"]) * len(d["bs"]) if d["ks"] or d["bs"] else len(d["fn"]) * len(d["xi"])
+
+
+def _check_simulation_sizes(settings, scenario) -> int:
+    """The sizes simulate-like commands fix (qcm_jax.limits), checked before the designs,
+    seeds or roads exist; returns the number of simulations."""
+    from qcm_jax import limits
+
+    s = settings["simulation"]
+    limits.check_seed_range(s["seed"], s["seeds"])
+    limits.check_simulation(scenario, s["seeds"], _n_designs(settings))
+    return s["seeds"] * _n_designs(settings)
+
+
+def _check_optimize_sizes(settings, grid) -> None:
+    """optimize's sizes (qcm_jax.limits): the population over every road, the grid sweep."""
+    from qcm_jax import limits, scenario as sc
+
+    s, o = settings["simulation"], settings["optimize"]
+    limits.check_seed_range(s["seed"], s["seeds"])
+    limits.check_optimization(sc.build_scenario(settings), o["pop"], o["generations"],
+                              s["seeds"], grid)
+
+
 def _cmd_simulate(args) -> int:
-    from qcm_jax import io, scenario as sc, tables
+    from qcm_jax import io, limits, scenario as sc, tables
     from qcm_jax.progress import Progress
     from qcm_jax.road import road_k
     from qcm_jax.simulate import simulate, validate_scenario
@@ -46,6 +74,7 @@ def _cmd_simulate(args) -> int:
     dtype = _enable_x64(settings)
     with input_errors():
         scenario = sc.build_scenario(settings)
+        limits.check_simulation_table(_check_simulation_sizes(settings, scenario))
         fn, xi, k_s, b_s = sc.design_grid(settings)
         seeds = sc.road_seeds(settings)
         validate_design(k_s, b_s)
@@ -99,7 +128,7 @@ def _road_ks(settings) -> list[tuple[str, float, str | None]]:
 
 
 def _cmd_road(args) -> int:
-    from qcm_jax import io, scenario as sc
+    from qcm_jax import io, limits, scenario as sc
     from qcm_jax.road import periodogram, psd_at_n0, road_grid, road_samples, validate_road
 
     road_flags = [f for f in _SCENARIO_FLAGS if f[1] in ("road", "simulation")]
@@ -112,8 +141,11 @@ def _cmd_road(args) -> int:
     dtype = _enable_x64(settings)
     with input_errors():
         roads = _road_ks(settings)
-        seeds = sc.road_seeds(settings)
         base = sc.build_scenario({**settings, "road": {**settings["road"], "iso_class": ""}})
+        n_seeds = settings["simulation"]["seeds"]
+        limits.check_seed_range(settings["simulation"]["seed"], n_seeds)
+        limits.check_road_output(base.road, base.speed, base.dt, len(roads) * n_seeds)
+        seeds = sc.road_seeds(settings)
         validate_road(base.road, base.speed, base.dt)
     outputs = [p for p in (args.out, args.plot, args.psd) if p]
     for path in outputs:
@@ -154,50 +186,107 @@ def _cmd_road(args) -> int:
 
 
 def _cmd_sweep(args) -> int:
-    from qcm_jax import criteria, io, scenario as sc
+    from qcm_jax import criteria, io, limits, scenario as sc
     from qcm_jax.progress import Progress
-    from qcm_jax.sweep import check_grid_size, run_sweep, summary_columns, to_npz_arrays
+    from qcm_jax.sweep import (CHECKPOINT_DIR, check_sizes, remove_checkpoint, run_sweep,
+                               summary_columns, to_npz_arrays)
     from qcm_jax.tables import format_table
 
-    class_ks = _class_ks(args)
-    settings = _settings(args, [_SCENARIO_FLAGS, _SWEEP_AXES])
-    if class_ks:
-        settings["sweep"]["road_k"] = class_ks
+    block_size = _whole("--checkpoint-every", args.checkpoint_every, 1)
+    if args.resume:  # the settings the checkpoint was made with, the given flags checked
+        settings, no_figures, block_size = _sweep_resume(args, block_size)
+        out_dir = args.resume
+    else:
+        class_ks = _class_ks(args)
+        settings = _settings(args, [_SCENARIO_FLAGS, _SWEEP_AXES])
+        if class_ks:
+            settings["sweep"]["road_k"] = class_ks
+        no_figures, out_dir = args.no_figures, args.out
     dtype = _enable_x64(settings)
     with input_errors():
         scenario = sc.build_scenario(settings)
         sw = settings["sweep"]
+        n_seeds = settings["simulation"]["seeds"]
+        limits.check_seed_range(settings["simulation"]["seed"], n_seeds)
+        check_sizes(scenario, len(sw["fn"]), len(sw["xi"]), n_seeds,
+                    sw["speed"] or [scenario.speed], len(sw["road_k"]) or 1)
         seeds = sc.road_seeds(settings)
         n_total = (len(sw["speed"]) or 1) * (len(sw["road_k"]) or 1) * len(seeds) \
             * len(sw["fn"]) * len(sw["xi"])
-        check_grid_size(n_total, len(seeds))
-        if args.out and _writer():
-            io.check_out_dir(args.out, force=args.force)
+        if out_dir and _writer():
+            io.check_out_dir(out_dir, force=args.force or bool(args.resume))
+    checkpoint = None
+    if out_dir and _writer():  # the folder holds the checkpoint from the start
+        out = io.prepare_out_dir(out_dir, force=args.force or bool(args.resume))
+        checkpoint = out / CHECKPOINT_DIR
     with Progress(n_total, "sweep", enabled=_progress_enabled(args)) as bar:
         result = run_sweep(scenario, sw["fn"], sw["xi"], seeds, speeds=sw["speed"] or None,
                            road_ks=sw["road_k"] or None,
                            method=settings["simulation"]["method"], dtype=dtype,
-                           on_chunk=bar.update)
+                           on_chunk=bar.update, checkpoint=checkpoint,
+                           resume=bool(args.resume), block_size=block_size,
+                           info={"settings": settings, "no_figures": no_figures})
     columns = summary_columns(result)
     failed = int((result.status != 0).sum())
-    if args.out and _writer():
-        out = io.prepare_out_dir(args.out, force=args.force)
+    if out_dir and _writer():
         io.write_csv(out / "sweep.csv", columns)
         io.write_npz(out / "sweep.npz", **to_npz_arrays(result))
         meta = io.run_meta(settings, seeds=seeds.tolist(), command=[PROG, *sys.argv[1:]])
         meta["command_name"] = "sweep"
         meta["failed_simulations"] = failed
-        if not args.no_figures:
+        if not no_figures:
             _sweep_figures(out, result, settings,
                            criteria.safety_limit(scenario.vehicle.static_load))
         io.write_json(out / "meta.json", meta)
+        remove_checkpoint(checkpoint)  # finished: the outputs hold everything
     if not args.quiet and _writer():
         print(f"# sweep: {n_total:,} simulations, {failed} failed; "
               f"{_scenario_text(settings, scenario)}")
         print(format_table(columns, ["f_ns", "xi", "speed", "road_k", "acc_rms_mean",
                                      "acc_rms_std", "fdyn_rms_mean", "fdyn_rms_std"],
-                           max_rows=20, more="all in sweep.csv" if args.out else "use --out DIR"))
+                           max_rows=20, more="all in sweep.csv" if out_dir else "use --out DIR"))
     return 0
+
+
+def _sweep_resume(args, block_size: int | None) -> tuple[dict, bool, int]:
+    """(settings, no figures, block size) that ``sweep --resume DIR`` continues with, read
+    from DIR's checkpoint; given flags must agree with them. Otherwise a one-line error."""
+    import copy
+
+    import jax
+
+    from qcm_jax import scenario as sc
+    from qcm_jax.sweep import CHECKPOINT_DIR, read_checkpoint_header
+
+    folder = Path(args.resume)
+    if args.out and Path(args.out) != folder:
+        raise UsageError("--resume DIR writes into DIR; leave out --out (or give the same)")
+    if jax.process_count() > 1:  # every process would have to read the same blocks
+        raise UsageError("--resume: runs in one process only (leave out --coordinator)")
+    if not (folder / CHECKPOINT_DIR).is_dir():
+        done = (folder / "meta.json").exists() and (folder / "sweep.csv").exists()
+        raise UsageError(f"--resume {folder}: " + (
+            "the sweep there is finished, nothing to resume" if done else
+            f"no sweep checkpoint there ({CHECKPOINT_DIR}/ missing); start the sweep anew"))
+    header = read_checkpoint_header(folder / CHECKPOINT_DIR)  # CheckpointError: one line
+    info = header.get("info") or {}
+    with input_errors():
+        saved = sc.check(info.get("settings") or {})
+    class_ks = _class_ks(args)
+    given = any(getattr(args, _dest(f[0]), None) is not None
+                for f in _SCENARIO_FLAGS + _SWEEP_AXES) or bool(args.config) or bool(class_ks)
+    if given:
+        settings = _settings(args, [_SCENARIO_FLAGS, _SWEEP_AXES], base=copy.deepcopy(saved))
+        if class_ks:
+            settings["sweep"]["road_k"] = class_ks
+        diffs = _settings_differences(saved, settings)
+        if diffs:
+            raise UsageError(f"--resume {folder}: settings differ from the run's: {diffs[0]}"
+                             + (f" (and {len(diffs) - 1} more)" if len(diffs) > 1 else ""))
+    if block_size is not None and block_size != header.get("block_size"):
+        raise UsageError(f"--checkpoint-every = {block_size}: the run in {folder} checkpoints "
+                         f"every {header.get('block_size')} simulations; leave it out")
+    return saved, bool(info.get("no_figures")) or args.no_figures, int(header["block_size"])
 
 
 def _sweep_figures(out, result, settings, fdyn_limit: float) -> None:
@@ -235,7 +324,7 @@ def _sweep_figures(out, result, settings, fdyn_limit: float) -> None:
 
 
 def _cmd_wheel_load(args) -> int:
-    from qcm_jax import io, plots, scenario as sc
+    from qcm_jax import io, limits, plots, scenario as sc
     from qcm_jax.simulate import trajectories, validate_scenario
     from qcm_jax.vehicle import validate_design
 
@@ -243,10 +332,12 @@ def _cmd_wheel_load(args) -> int:
     dtype = _enable_x64(settings)
     with input_errors():
         scenario = sc.build_scenario(settings)
-        fn, xi, k_s, b_s = sc.design_grid(settings)
-        if len(k_s) != 1:
-            raise UsageError(f"wheel-load: draws one design, got {len(k_s)} "
+        if _n_designs(settings) != 1:
+            raise UsageError(f"wheel-load: draws one design, got {_n_designs(settings):,} "
                              "(give one --fn/--xi)")
+        limits.check_seed_range(settings["simulation"]["seed"], 1)
+        limits.check_trajectory(scenario)
+        fn, xi, k_s, b_s = sc.design_grid(settings)
         validate_design(k_s, b_s)
         validate_scenario(scenario, k_s)
         p = _check_out_file(args.plot, args.force)
@@ -260,13 +351,14 @@ def _cmd_wheel_load(args) -> int:
 
 
 def _cmd_response(args) -> int:
-    from qcm_jax import io, plots, scenario as sc
+    from qcm_jax import io, limits, plots, scenario as sc
     from qcm_jax.vehicle import mode_frequencies_hz, transfer_functions, validate_design
     from qcm_jax.weighting import wk_response
 
     settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN])
     with input_errors():
         scenario = sc.build_scenario(settings)
+        limits.check_response(_n_designs(settings))
         fn, xi, k_s, b_s = sc.design_grid(settings)
         validate_design(k_s, b_s)
         p = _check_out_file(args.plot, args.force)
@@ -352,6 +444,7 @@ def _cmd_optimize(args) -> int:
     from qcm_jax.optimize import validate_problem
 
     with input_errors():
+        _check_optimize_sizes(settings, None if args.no_grid else _grid(settings))
         validate_problem(study.problem_from_settings(settings))
         if out_dir is not None and not args.resume and _writer():
             io.check_out_dir(out_dir, force=args.force)
@@ -394,12 +487,15 @@ def _cmd_reproduce(args) -> int:
     from qcm_jax.progress import Progress
     from qcm_jax.reproduce import reproduce
     from qcm_jax.study import problem_from_settings
+    from qcm_jax.sweep import check_grid_size
 
     if args.opt_seeds is None and not args.config:
         args.opt_seeds = "8"  # Monte Carlo bands and a robust front by default
     settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _OPTIMIZE])
     _enable_x64(settings)
     with input_errors():
+        _check_optimize_sizes(settings, _grid(settings))
+        check_grid_size(1005 * settings["simulation"]["seeds"], settings["simulation"]["seeds"])
         validate_problem(problem_from_settings(settings))
         if _writer():
             io.check_out_dir(args.out, force=args.force)
@@ -454,6 +550,7 @@ def _cmd_config(args) -> int:
     from qcm_jax.study import problem_from_settings
 
     with input_errors():
+        _check_optimize_sizes(settings, _grid(settings))
         validate_problem(problem_from_settings(settings))
     sys.stdout.write(config.format_scenario(settings, scenario.SCHEMA,
                                             header="effective settings (qcm-jax config)"))
