@@ -50,6 +50,7 @@ SWEEP_BYTES = 5 * 8 + 4  # per simulation: five float64 metrics and an int32 sta
 SWEEP_POINT_BYTES = 30 * 8  # per grid point: the summary columns and their statistics
 RESPONSE_BYTES = 1200 * 8 * 8  # per design: |H| on 1,200 frequencies, complex and its plot line
 TRAJECTORY_BYTES = 12 * 8  # per time step: t, h and the outputs, and their plot line
+HARMONIC_BYTES = 6 * 8  # per road harmonic (spectral method): frequency, amplitude, |H|² terms
 
 
 def _cgroup_limit() -> int | None:
@@ -124,22 +125,29 @@ def road_sizes(road, speed: float, dt: float) -> tuple[float, float]:
 
 
 def check_road(road, speed: float, dt: float, *, settle_time: float = 0.0,
-               n_roads: int = ROADS_AT_ONCE) -> None:
+               n_roads: int = ROADS_AT_ONCE, method: str = "time") -> None:
     """A road (and its lead-in) can be sampled and ``n_roads`` of them held at once.
 
     Args:
         road: a :class:`qcm_jax.road.RoadSpec` (``length`` m, ``n_max`` cycles/m).
         speed: m/s. dt: s. settle_time: s of lead-in (``transient = "discard"``), else 0.
         n_roads: roads synthesized at the same time.
+        method: ``"spectral"`` samples no road: only its harmonics are checked (and that the
+            sample count is a number at all: the road's length is rounded to whole samples).
     """
     samples, harmonics = road_sizes(road, speed, dt)
     if samples == 0.0 or not math.isfinite(float(settle_time)) or float(settle_time) < 0:
         return  # invalid one by one: for the validators to name
     hint = "use a shorter --length, a higher --speed or a larger --dt"
     check_count(f"road samples L/(v·dt) (length {road.length:g} m, speed {speed:g} m/s, "
-                f"dt {dt:g} s)", samples, hint=hint)
+                f"dt {dt:g} s)", samples, limit=INT32_MAX if method != "spectral" else 2**62,
+                hint=hint)
     check_count(f"road harmonics n_max·L (n_max {road.n_max:g} cycles/m, length "
                 f"{road.length:g} m)", harmonics, hint="use a shorter --length or a lower --n-max")
+    if method == "spectral":
+        check_memory(f"{_n(harmonics)} road harmonics", harmonics * HARMONIC_BYTES,
+                     hint="use a shorter --length or a lower --n-max")
+        return
     settle = float(settle_time) / float(dt)
     check_count(f"lead-in steps settle_time/dt ({settle_time:g} s / {dt:g} s)", settle,
                 hint="use a shorter --settle-time or a larger --dt")
@@ -154,7 +162,7 @@ def _settle_time(scenario) -> float:
 
 
 def check_simulation(scenario, n_seeds: int, n_designs: int,
-                     roads_at_once: int | None = None) -> None:
+                     roads_at_once: int | None = None, method: str = "time") -> None:
     """What :func:`qcm_jax.simulate.simulate` holds at once: one chunk of roads and the result
     table, ``n_seeds × n_designs`` simulations of :data:`N_FIELDS` fields. Call it before the
     seeds' roads or the table exist.
@@ -164,6 +172,7 @@ def check_simulation(scenario, n_seeds: int, n_designs: int,
         n_seeds, n_designs: the table's size.
         roads_at_once: roads synthesized and held at the same time (a chunk's); default
             ``min(n_seeds, 2)``, the fewest a chunk holds.
+        method: ``"time"`` or ``"spectral"`` (no road samples, see :func:`check_road`).
 
     Raises:
         ValueError: naming the quantity, its value and the limit.
@@ -171,7 +180,7 @@ def check_simulation(scenario, n_seeds: int, n_designs: int,
     if roads_at_once is None:
         roads_at_once = min(max(int(n_seeds), 1), ROADS_AT_ONCE)
     check_road(scenario.road, scenario.speed, scenario.dt, settle_time=_settle_time(scenario),
-               n_roads=roads_at_once)
+               n_roads=roads_at_once, method=method)
     n_sim = float(n_seeds) * float(n_designs)
     hint = "use fewer seeds or designs, or split the run"
     check_count(f"simulations (seeds × designs = {n_seeds:,} × {n_designs:,})", n_sim,
@@ -226,7 +235,7 @@ def check_response(n_designs: int) -> None:
 
 
 def check_optimization(scenario, pop_size: int, n_generations: int, n_seeds: int,
-                       grid: tuple[int, int] | None = None) -> None:
+                       grid: tuple[int, int] | None = None, method: str = "time") -> None:
     """optimize: every road held at once (the compiled generations drive the population over
     all of them), parents and offspring simulated together, the reference grid sweep."""
     check_count("--generations", n_generations, hint="the generation counter is int32")
@@ -234,7 +243,11 @@ def check_optimization(scenario, pop_size: int, n_generations: int, n_seeds: int
                 hint="parents and offspring together are indexed in int32")
     samples, _ = road_sizes(scenario.road, scenario.speed, scenario.dt)
     steps = samples + 1 + _settle_time(scenario) / float(scenario.dt)
-    check_simulation(scenario, n_seeds, 2 * pop_size)
+    check_simulation(scenario, n_seeds, 2 * pop_size, method=method)
+    if method == "spectral":  # no road is sampled
+        if grid is not None:
+            check_simulation(scenario, n_seeds, int(grid[0]) * int(grid[1]), method=method)
+        return
     check_count(f"road samples of all seeds ({n_seeds:,} × {_n(steps)})",
                 float(n_seeds) * steps, hint="use fewer --seeds or a shorter --length")
     check_memory(f"{n_seeds:,} roads of {_n(steps)} samples held at once",

@@ -83,14 +83,14 @@ class SweepResult(NamedTuple):
 
 
 def check_sizes(scenario: Scenario, n_fn: int, n_xi: int, n_seeds: int, speeds,
-                n_road_k: int) -> None:
+                n_road_k: int, method: str = "time") -> None:
     """Refuse, before anything is allocated, a sweep whose roads or results cannot be held
     (:mod:`qcm_jax.limits`): every speed's road (a block's roads at a time), the whole
     grid's per-seed results."""
     settle = scenario.settle_time if scenario.transient == "discard" else 0.0
     for v in speeds:
         limits.check_road(scenario.road, float(v), scenario.dt, settle_time=settle,
-                          n_roads=min(int(n_seeds), limits.ROADS_AT_ONCE))
+                          n_roads=min(int(n_seeds), limits.ROADS_AT_ONCE), method=method)
     check_grid_size(len(speeds) * n_road_k * n_seeds * n_fn * n_xi, n_seeds)
 
 
@@ -159,7 +159,7 @@ def run_sweep(
         raise ValueError(f"xi = {xi[(xi <= 0) | ~np.isfinite(xi)][0]:g}: must be > 0")
     if (fn_hz < 0).any() or not np.isfinite(fn_hz).all():
         raise ValueError(f"fn = {fn_hz[(fn_hz < 0) | ~np.isfinite(fn_hz)][0]:g}: must be ≥ 0")
-    check_sizes(scenario, fn_hz.size, xi.size, seeds.size, speeds, road_ks.size)
+    check_sizes(scenario, fn_hz.size, xi.size, seeds.size, speeds, road_ks.size, method)
     F, X = np.meshgrid(fn_hz, xi, indexing="ij")
     k_s, b_s = stiffness_damping(scenario.vehicle.sprung_mass, F, X)
     validate_design(k_s, b_s)

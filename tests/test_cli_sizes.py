@@ -66,6 +66,8 @@ CASES = [
     (["reproduce", "--seeds", "1e9"], ["simulations", INT32]),
     (["config", "--pop", "1e12"], ["--pop", "1,000,000,000,000"]),
     (["config", "--dt", "1e-9"], ["road samples", INT32]),
+    (["simulate", "--method", "spectral", "--length", "1e9"], ["road harmonics", INT32]),
+    (["simulate", "--method", "spectral", "--dt", "1e-300"], ["road samples", "8.33e+300"]),
 ]
 
 
@@ -149,3 +151,10 @@ def test_sweep_api_refuses_before_allocating():
         sweep.run_sweep(Scenario(), grid.fn, grid.xi, [0])
     with pytest.raises(ValueError, match="road samples"):
         sweep.run_sweep(Scenario(), [1.0], [0.2], [0], speeds=[30.0, 1e-6])
+
+
+def test_spectral_method_samples_no_road(tmp_path, monkeypatch, capsys):
+    # 8.3·10⁹ time steps would be past int32, but the spectral method takes no step.
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["simulate", "--method", "spectral", "--dt", "1e-9", "--json"]) == 0
+    assert '"status": "ok"' in capsys.readouterr().out

@@ -49,7 +49,7 @@ def _check_simulation_sizes(settings, scenario) -> int:
 
     s = settings["simulation"]
     limits.check_seed_range(s["seed"], s["seeds"])
-    limits.check_simulation(scenario, s["seeds"], _n_designs(settings))
+    limits.check_simulation(scenario, s["seeds"], _n_designs(settings), method=s["method"])
     return s["seeds"] * _n_designs(settings)
 
 
@@ -60,7 +60,7 @@ def _check_optimize_sizes(settings, grid) -> None:
     s, o = settings["simulation"], settings["optimize"]
     limits.check_seed_range(s["seed"], s["seeds"])
     limits.check_optimization(sc.build_scenario(settings), o["pop"], o["generations"],
-                              s["seeds"], grid)
+                              s["seeds"], grid, method=s["method"])
 
 
 def _cmd_simulate(args) -> int:
@@ -209,7 +209,8 @@ def _cmd_sweep(args) -> int:
         n_seeds = settings["simulation"]["seeds"]
         limits.check_seed_range(settings["simulation"]["seed"], n_seeds)
         check_sizes(scenario, len(sw["fn"]), len(sw["xi"]), n_seeds,
-                    sw["speed"] or [scenario.speed], len(sw["road_k"]) or 1)
+                    sw["speed"] or [scenario.speed], len(sw["road_k"]) or 1,
+                    method=settings["simulation"]["method"])
         seeds = sc.road_seeds(settings)
         n_total = (len(sw["speed"]) or 1) * (len(sw["road_k"]) or 1) * len(seeds) \
             * len(sw["fn"]) * len(sw["xi"])
