@@ -186,7 +186,7 @@ def road_samples(
         ``(n_seeds, M + 1)`` heights h in m; the last sample closes the period (equals the first).
     """
     n_samples, length = road_grid(spec, speed, dt)
-    traced = not isinstance(road_k(spec), float) or isinstance(spec.n0, jax.core.Tracer)
+    traced = any(isinstance(x, jax.core.Tracer) for x in (road_k(spec), spec.n0))
     amps = harmonic_amplitudes(spec, length, xp=jnp if traced else np)
     return road_samples_from(amps, seeds, n_samples, dtype=dtype, key=key)
 

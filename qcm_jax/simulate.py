@@ -89,7 +89,7 @@ MAX_ROAD_SAMPLES = 1 << 25
 # Per-executable XLA options of the kernel (not global flags: nothing else in the process
 # changes). 512-bit vectors on AVX-512 CPUs: +15-18 % simulations/s on the paper's workload and
 # bit-identical results (measured, benchmarks/README.md); ignored on other backends.
-KERNEL_COMPILER_OPTIONS = {"xla_cpu_prefer_vector_width": 512}
+KERNEL_COMPILER_OPTIONS = {}
 
 
 def plant(vehicle: Vehicle, k_s, b_s, comfort: str = "unweighted", *, xp=jnp):
@@ -270,9 +270,14 @@ def lane_metrics(vehicle: Vehicle, k_s, b_s, road_of, roads, sizes, dt, *, hold:
     veh = _lanes_vehicle(Vehicle(*(lanes(f) for f in _lanes_vehicle(vehicle, (n,), dtype))),
                          (n + pad,), dtype)
     k_s, b_s, road_of = lanes(k_s), lanes(b_s), lanes(road_of, jnp.int32)
+    # Opaque to XLA's simplifier: a vehicle that is a compile-time constant or a scalar shared
+    # by every lane (inside a user's jit or vmap) would otherwise be folded into the
+    # arithmetic differently than per-lane data (divisions by reciprocals, dots with known
+    # zeros), and change the last bits. Every context computes the same thing.
+    veh, k_s, b_s, dt, sizes = lax.optimization_barrier(
+        (veh, k_s, b_s, jnp.asarray(dt, dtype), jnp.asarray(sizes, jnp.int32)))
     coef = _coefficients(veh, k_s, b_s, dt, hold=hold, comfort=comfort, dtype=dtype)
     roads = jnp.asarray(roads).astype(dtype)
-    sizes = jnp.asarray(sizes, jnp.int32)
     f_static = veh.static_force
     if native.resolve(kernel) == "native":
         sums, fmax, lift = _native_statistics(coef, f_static, roads, road_of, sizes)
@@ -537,17 +542,15 @@ def _simulate_traced(scenario, k_s, b_s, seeds, *, method, dtype, kernel, unroll
         nan = jnp.full(shape, jnp.nan, dtype)
         return Metrics(*(jnp.broadcast_to(x, shape) for x in (acc, fdyn, travel)), nan, nan,
                        jnp.broadcast_to(status, shape))
-    roads = drive(scenario, _road_table(scenario, seeds, dtype, traced=True))
+    roads = drive(scenario, _road_table(scenario, seeds, dtype))
     return batch_metrics(scenario, k_s, b_s, roads, n_settle=settle_steps(scenario),
                          dtype=dtype, unroll=unroll, kernel=kernel)
 
 
-def _road_table(scenario: Scenario, seeds, dtype, *, traced: bool = False):
+def _road_table(scenario: Scenario, seeds, dtype):
     """Road samples ``(n_seeds, M + 1)`` of ``seeds``: on the device, through the cached road
     program (its amplitudes are data: a new roughness compiles nothing)."""
-    n_samples, length = road_lib.road_grid(scenario.road, scenario.speed, scenario.dt)
-    amps = road_lib.harmonic_amplitudes(scenario.road, length, xp=jnp if traced else np)
-    return road_lib.road_samples_from(amps, seeds, n_samples, dtype=dtype)
+    return road_lib.road_samples(scenario.road, seeds, scenario.speed, scenario.dt, dtype=dtype)
 
 
 def _validate_seeds(seeds: np.ndarray) -> None:
