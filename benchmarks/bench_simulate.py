@@ -112,7 +112,7 @@ def run_kernel_only(sc, batches, repeats: int, peak_gflops: float):
 
     from qcm_jax import native
     from qcm_jax import road as road_lib
-    from qcm_jax.simulate import _coefficients, _pack, drive, n_steps
+    from qcm_jax.simulate import _coefficients, _lanes_vehicle, _pack, drive, n_steps
 
     steps = n_steps(sc)
     rows = []
@@ -121,11 +121,16 @@ def run_kernel_only(sc, batches, repeats: int, peak_gflops: float):
         k_s, b_s = C.designs(n_designs)
         roads = drive(sc, road_lib.road_samples(sc.road, np.arange(n_seeds), sc.speed, sc.dt,
                                                 dtype=np.float32))
-        pack, mask = _pack(_coefficients(sc, jnp.asarray(k_s, jnp.float32),
-                                         jnp.asarray(b_s, jnp.float32), np.dtype(np.float32)))
+        lanes = n_seeds * n_designs  # road major, as simulate lays a grid out
+        veh = _lanes_vehicle(sc.vehicle, (lanes,), np.float32)
+        coef = _coefficients(veh, jnp.asarray(np.tile(k_s, n_seeds), jnp.float32),
+                             jnp.asarray(np.tile(b_s, n_seeds), jnp.float32), sc.dt,
+                             hold=sc.hold, comfort=sc.comfort, dtype=np.dtype(np.float32))
+        pack, mask = _pack(coef, veh.static_force)
+        road_of = jnp.repeat(jnp.arange(n_seeds, dtype=jnp.int32), n_designs)
+        sizes = jnp.array([0, roads.shape[1]], jnp.int32)
         call = jax.jit(lambda p, r: native.recurrence(
-            p, r, n_states=4, n_outputs=3, c_mask=mask, n_settle=0,
-            f_static=sc.vehicle.static_load))
+            p, r, road_of, sizes, n_states=4, n_outputs=3, c_mask=mask))
         t = C.time_call(lambda: call(pack, roads), repeats)
         sims = n_seeds * n_designs
         gflops = sims * steps * C.FLOPS_PER_SIM_STEP / t.best_s / 1e9

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from qcm_jax import nsga2
+from qcm_jax import native, nsga2
 from qcm_jax import road as road_lib
 from qcm_jax.criteria import COMFORT_LIMIT, safety_limit
 from qcm_jax.simulate import (
@@ -29,6 +29,7 @@ from qcm_jax.simulate import (
     drive,
     settle_steps,
     simulate,
+    simulate_lanes,
     validate_scenario,
 )
 from qcm_jax.spectral import harmonic_frequencies_hz, spectral_rms
@@ -109,25 +110,45 @@ def problem_roads(problem: DesignProblem, seeds) -> jax.Array:
 
 
 @functools.lru_cache(maxsize=32)
-def make_objective(problem: DesignProblem):
+def make_objective(problem: DesignProblem, *, differentiable: bool = True):
     """``(objective, constraints)`` for NSGA-II; each maps ``(x (pop, 2), roads)`` to arrays.
 
-    Cached per problem, so repeated runs reuse the compiled NSGA-II step.
+    ``differentiable=True`` (the gradient polish): the simulator is traced into the caller's
+    program, so JAX differentiates it. ``differentiable=False`` (NSGA-II): the time-domain
+    simulations are a host callback into :func:`~qcm_jax.simulate.simulate`'s own compiled
+    programs, shared with every sweep and evaluation of the process (and its compilation
+    cache), so NSGA-II's generation program compiles only the algorithm. Both give the same
+    numbers bit for bit. Cached per problem, so repeated runs reuse the compiled NSGA-II step.
     """
     sc = problem.scenario
     dtype = check_dtype(problem.dtype)
     n_settle = settle_steps(sc)
     n_seeds = problem.n_seeds
+    kernel = native.resolve(None)
+
+    def simulated(x, roads):  # host side: (acc, fdyn), each (n_roads, pop)
+        x = np.asarray(x, dtype)
+        roads = np.asarray(roads)
+        k_s, b_s = stiffness_damping(sc.vehicle.sprung_mass, x[:, 0], x[:, 1])
+        k_s, b_s = np.asarray(k_s, dtype), np.asarray(b_s, dtype)
+        m = simulate_lanes(sc, k_s, b_s, roads, n_settle=n_settle, dtype=dtype, kernel=kernel)
+        return np.asarray(m.acc_rms), np.asarray(m.fdyn_rms)
 
     def rms_per_road(x, roads):
         x = x.astype(dtype)
-        k_s, b_s = stiffness_damping(sc.vehicle.sprung_mass, x[:, 0], x[:, 1])
         if problem.method == "spectral":
+            k_s, b_s = stiffness_damping(sc.vehicle.sprung_mass, x[:, 0], x[:, 1])
             freqs, amps = roads
             acc, fdyn, _ = spectral_rms(k_s, b_s, freqs, amps, vehicle=sc.vehicle,
                                         weighted=sc.comfort == "weighted")
             return acc[None], fdyn[None]
-        m = batch_metrics(sc, k_s, b_s, roads, n_settle=n_settle, dtype=dtype)
+        if not differentiable:
+            shape = jax.ShapeDtypeStruct((roads.shape[0], x.shape[0]), dtype)
+            acc, fdyn = jax.pure_callback(simulated, (shape, shape), x, roads,
+                                          vmap_method="sequential")
+            return acc[:n_seeds], fdyn[:n_seeds]
+        k_s, b_s = stiffness_damping(sc.vehicle.sprung_mass, x[:, 0], x[:, 1])
+        m = batch_metrics(sc, k_s, b_s, roads, n_settle=n_settle, dtype=dtype, kernel=kernel)
         return m.acc_rms[:n_seeds], m.fdyn_rms[:n_seeds]
 
     def statistic(values):
@@ -166,7 +187,7 @@ def optimize(problem: DesignProblem, seeds, *, pop_size: int = 100, n_generation
     seeds = np.atleast_1d(np.asarray(seeds))
     if len(seeds) != problem.n_seeds:
         raise ValueError(f"seeds: {len(seeds)} given, the problem is set for {problem.n_seeds}")
-    objective, constraints = make_objective(problem)
+    objective, constraints = make_objective(problem, differentiable=False)
     lower = [problem.fn_bounds[0], problem.xi_bounds[0]]
     upper = [problem.fn_bounds[1], problem.xi_bounds[1]]
     return nsga2.minimize(
@@ -230,7 +251,8 @@ def pareto_polish(problem: DesignProblem, seeds, x, f, *, rounds: int = 6,
     f = np.asarray(f, np.float64).copy()
     improved = np.zeros(len(x), bool)
     n, n_steps = len(x), len(steps)
-    grads, evaluate = _polish_functions(objective, dtype)
+    grads = _polish_gradients(objective)
+    evaluate = jax.jit(make_objective(problem, differentiable=False)[0])  # same numbers
     for _ in range(rounds):
         g = np.asarray(grads(jnp.asarray(x, dtype), args), np.float64)  # (n, obj, var)
         g = g * (hi - lo)  # chain rule into normalized u
@@ -263,7 +285,7 @@ def pareto_polish(problem: DesignProblem, seeds, x, f, *, rounds: int = 6,
 
 
 @functools.lru_cache(maxsize=8)
-def _polish_functions(objective, dtype):
+def _polish_gradients(objective):
     def log_objective(x, args):
         return jnp.log(objective(x, args))
 
@@ -274,4 +296,4 @@ def _polish_functions(objective, dtype):
                         (jnp.zeros_like(x).at[:, j].set(1.0),))[1] for j in range(x.shape[1])]
         return jnp.stack(cols, axis=-1)  # (n, n_obj, n_var)
 
-    return grads, jax.jit(objective)
+    return grads

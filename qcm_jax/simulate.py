@@ -24,7 +24,7 @@ is run in the shifted state ξ_k = x_k − B_1 u_k, for which ξ_{k+1} = A_d ξ_
 and y_k = C ξ_k + (C B_1 + D) u_k: one input sample per step, the same arithmetic.
 
 On a CPU the same recurrence normally runs as the compiled custom call of :mod:`qcm_jax.native`
-(``_native_statistics``: state in registers, a thread per core, ~6× faster), which performs
+(``_native_packed``: state in registers, a thread per core, ~6× faster), which performs
 these operations in this order and so gives bit-identical results; the scan below
 (``_scan_statistics``) runs on other backends, without a C++ compiler, and for derivatives.
 """
@@ -73,6 +73,7 @@ __all__ = [
     "check_dtype",
     "lane_metrics",
     "batch_metrics",
+    "simulate_lanes",
     "drive",
     "settle_steps",
     "step_bucket",
@@ -83,9 +84,9 @@ __all__ = [
 # ~2k–4k best). Native kernel: its state lives in registers, so only the per-call cost (~1–3 ms:
 # dispatch, discretization, threads) limits it; 32k keeps that to a few per cent.
 MAX_BATCH_PER_DEVICE = {"scan": 4096, "native": 32768}
-# Road samples one chunk may hold (2²⁵ float32 = 128 MiB): caps the chunk of a Monte Carlo run,
+# Road samples one chunk may hold (2²⁴ float32 = 64 MiB): caps the chunk of a Monte Carlo run,
 # where every lane has a road of its own.
-MAX_ROAD_SAMPLES = 1 << 25
+MAX_ROAD_SAMPLES = 1 << 24
 # Per-executable XLA options of the kernel (not global flags: nothing else in the process
 # changes). 512-bit vectors on AVX-512 CPUs: +15-18 % simulations/s on the paper's workload and
 # bit-identical results (measured, benchmarks/README.md); ignored on other backends.
@@ -258,41 +259,96 @@ def lane_metrics(vehicle: Vehicle, k_s, b_s, road_of, roads, sizes, dt, *, hold:
         :class:`Metrics`, each field ``(n_lanes,)``. Lanes are padded to whole SIMD vectors
         inside, so a lane's result never depends on how many lanes there are.
     """
+    n = jnp.shape(k_s)[0]
+    pad = -n % LANES
+    pack = lane_coefficients(vehicle, k_s, b_s, dt, hold=hold, comfort=comfort, dtype=dtype)
+    road_of = jnp.broadcast_to(jnp.asarray(road_of, jnp.int32), (n,))
+    road_of = jnp.pad(road_of, (0, pad), mode="edge") if pad else road_of
+    m = lane_statistics(pack, roads, road_of, sizes, comfort=comfort, dtype=dtype, kernel=kernel,
+                        unroll=unroll)
+    return Metrics(*(x[:n] for x in m))
+
+
+def lane_coefficients(vehicle: Vehicle, k_s, b_s, dt, *, hold: str = "foh",
+                      comfort: str = "unweighted", dtype=np.float32):
+    """The first half of :func:`lane_metrics`: each lane's exact recurrence, packed.
+
+    Returns:
+        ``(K, n_pad)``: the rows of :func:`_pack` (A_d, A_d B_1 + B_0, B_1, C, C B_1 + D,
+        F_stat) for the lanes padded (with copies of the last) to whole SIMD vectors.
+    """
     dtype = np.dtype(dtype)
     k_s = jnp.asarray(k_s, dtype)
     n = k_s.shape[0]
     pad = -n % LANES
 
-    def lanes(x, kind=dtype):
-        x = jnp.broadcast_to(jnp.asarray(x, kind), (n,))
+    def lanes(x):
+        x = jnp.broadcast_to(jnp.asarray(x, dtype), (n,))
         return jnp.pad(x, (0, pad), mode="edge") if pad else x
 
     veh = _lanes_vehicle(Vehicle(*(lanes(f) for f in _lanes_vehicle(vehicle, (n,), dtype))),
                          (n + pad,), dtype)
-    k_s, b_s, road_of = lanes(k_s), lanes(b_s), lanes(road_of, jnp.int32)
     # Opaque to XLA's simplifier: a vehicle that is a compile-time constant or a scalar shared
     # by every lane (inside a user's jit or vmap) would otherwise be folded into the
     # arithmetic differently than per-lane data (divisions by reciprocals, dots with known
     # zeros), and change the last bits. Every context computes the same thing.
-    veh, k_s, b_s, dt, sizes = lax.optimization_barrier(
-        (veh, k_s, b_s, jnp.asarray(dt, dtype), jnp.asarray(sizes, jnp.int32)))
+    veh, k_s, b_s, dt = lax.optimization_barrier(
+        (veh, lanes(k_s), lanes(b_s), jnp.asarray(dt, dtype)))
     coef = _coefficients(veh, k_s, b_s, dt, hold=hold, comfort=comfort, dtype=dtype)
+    return _pack(coef, veh.static_force)[0]
+
+
+def lane_statistics(pack, roads, road_of, sizes, *, comfort: str = "unweighted",
+                    dtype=np.float32, kernel: str | None = None, unroll: int = 1) -> Metrics:
+    """The second half of :func:`lane_metrics`: run the packed lanes over their roads.
+
+    ``pack (K, n_pad)`` from :func:`lane_coefficients`, ``road_of (n_pad,)``; fields
+    ``(n_pad,)``.
+    """
+    dtype = np.dtype(dtype)
+    nonzero = _c_structure(comfort)
+    n_states, n_outputs = nonzero.shape[1], nonzero.shape[0]
+    mask = sum(1 << i for i, nz in enumerate(nonzero.ravel()) if nz)
     roads = jnp.asarray(roads).astype(dtype)
-    f_static = veh.static_force
+    sizes = lax.optimization_barrier(jnp.asarray(sizes, jnp.int32))  # a count, never a constant
     if native.resolve(kernel) == "native":
-        sums, fmax, lift = _native_statistics(coef, f_static, roads, road_of, sizes)
+        stats = _native_packed(pack, roads, road_of, sizes, (n_states, n_outputs, mask))
+        sums, fmax, lift = tuple(stats[:n_outputs]), stats[n_outputs], stats[n_outputs + 1]
     else:
+        coef, f_static = _unpack(pack, n_states, n_outputs, mask)
         sums, fmax, lift = _scan_statistics(coef, f_static, roads, road_of, sizes, unroll)
     count = (sizes[1] - sizes[0]).astype(dtype)
     acc, fdyn, travel = (jnp.sqrt(s / count) for s in sums)
     finite = jnp.isfinite(acc) & jnp.isfinite(fdyn) & jnp.isfinite(travel) & jnp.isfinite(fmax)
     status = jnp.where(finite, STATUS_OK, STATUS_NONFINITE).astype(jnp.int32)
-    return Metrics(*(x[:n] for x in (acc, fdyn, travel, fmax, lift / count, status)))
+    return Metrics(acc, fdyn, travel, fmax, lift / count, status)
 
 
-_run_lanes = jax.jit(lane_metrics, static_argnames=("hold", "comfort", "dtype", "kernel",
-                                                    "unroll"),
-                     compiler_options=KERNEL_COMPILER_OPTIONS)
+# The driver's two compiled programs. The coefficients (matrix exponentials: the expensive
+# compilation, ~1–3 s, ~4× that with W_k) run in blocks of COEF_BLOCK lanes, so one program
+# per (hold, comfort, dtype) serves every batch size; the statistics program, compiled per
+# chunk shape, holds little but the kernel.
+COEF_BLOCK = 1024
+_coef_program = jax.jit(lane_coefficients, static_argnames=("hold", "comfort", "dtype"),
+                        compiler_options=KERNEL_COMPILER_OPTIONS)
+_stats_program = jax.jit(lane_statistics,
+                         static_argnames=("comfort", "dtype", "kernel", "unroll"),
+                         compiler_options=KERNEL_COMPILER_OPTIONS)
+
+
+def _blocked_run(vehicle, k_s, b_s, road_of, roads, sizes, dt, *, hold, comfort, dtype,
+                 kernel, unroll) -> Metrics:
+    """:func:`lane_metrics` as the two programs above (lanes already whole vectors)."""
+    n = k_s.shape[0]
+    parts = []
+    for b0 in range(0, n, COEF_BLOCK):
+        take = np.minimum(np.arange(b0, b0 + COEF_BLOCK), n - 1)
+        veh = Vehicle(*(np.asarray(f)[take] for f in vehicle))
+        parts.append(np.asarray(_coef_program(veh, k_s[take], b_s[take], dt, hold=hold,
+                                              comfort=comfort, dtype=dtype)))
+    pack = np.concatenate(parts, axis=1)[:, :n]
+    return _stats_program(pack, roads, road_of, sizes, comfort=comfort, dtype=dtype,
+                          kernel=kernel, unroll=unroll)
 
 
 def batch_metrics(scenario: Scenario, k_s, b_s, roads, *, n_settle: int = 0,
@@ -310,6 +366,31 @@ def batch_metrics(scenario: Scenario, k_s, b_s, roads, *, n_settle: int = 0,
                      hold=scenario.hold, comfort=scenario.comfort, dtype=dtype, kernel=kernel,
                      unroll=unroll)
     return Metrics(*(f.reshape(n_roads, n_designs) for f in m))
+
+
+def simulate_lanes(scenario: Scenario, k_s, b_s, roads, *, n_settle: int = 0,
+                   dtype=np.float32, kernel: str | None = None) -> Metrics:
+    """:func:`batch_metrics` on the host, through the driver's compiled programs (those
+    :func:`simulate` runs): every design over every row of ``roads`` (numpy ``(R, T)``).
+
+    For callers that hold road sequences already (NSGA-II's objective, as a host callback);
+    fields ``(R, n_designs)``, bit-identical to :func:`batch_metrics` and :func:`simulate`.
+    """
+    dtype = np.dtype(dtype)
+    roads = np.asarray(roads, dtype)
+    n_roads, n_designs = roads.shape[0], len(k_s)
+    kernel = native.resolve(kernel)
+    lanes = _round_up(n_roads * n_designs, LANES)
+    flat = np.minimum(np.arange(lanes), n_roads * n_designs - 1)
+    design = flat % n_designs
+    t_buf = step_bucket(roads.shape[1])
+    table = np.pad(roads, ((0, 0), (0, t_buf - roads.shape[1])))
+    run = _runner(scenario.hold, scenario.comfort, dtype, kernel, 1, None)
+    got = run(_lanes_vehicle(scenario.vehicle, (lanes,), dtype), np.asarray(k_s, dtype)[design],
+              np.asarray(b_s, dtype)[design], (flat // n_designs).astype(np.int32), table,
+              np.array([n_settle, roads.shape[1]], np.int32), np.asarray(scenario.dt, dtype))
+    return Metrics(*(np.asarray(f)[: n_roads * n_designs].reshape(n_roads, n_designs)
+                     for f in got))
 
 
 def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unroll: int = 1):
@@ -361,15 +442,6 @@ def _unpack(pack, n: int, m: int, mask: int):
     coef = _Coefficients(a=[a[i * n : (i + 1) * n] for i in range(n)], g=g, b1=b1,
                          c=[c[j * n : (j + 1) * n] for j in range(m)], du=du)
     return coef, f_static
-
-
-def _native_statistics(coef: _Coefficients, f_static, roads, road_of, sizes):
-    """What :func:`_scan_statistics` returns, from the compiled kernel of :mod:`qcm_jax.native`."""
-    pack, mask = _pack(coef, f_static)
-    static = (len(coef.g), len(coef.du), mask)
-    stats = _native_packed(pack, roads, road_of, sizes, static)
-    m = len(coef.du)
-    return tuple(stats[:m]), stats[m], stats[m + 1]
 
 
 @partial(jax.custom_jvp, nondiff_argnums=(4,))
@@ -573,7 +645,7 @@ def _runner(hold, comfort, dtype, kernel, unroll, mesh):
     """
     static = dict(hold=hold, comfort=comfort, dtype=dtype, kernel=kernel, unroll=unroll)
     if mesh is None:
-        return partial(_run_lanes, **static)
+        return partial(_blocked_run, **static)
     lane, rep = PartitionSpec(distributed.AXIS), PartitionSpec()
 
     def run(vehicle, k_s, b_s, road_of, roads, sizes, dt):

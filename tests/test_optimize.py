@@ -112,3 +112,26 @@ def test_reproduce_writes_everything(tmp_path, capsys):
     for cond in ("normal", "k2_v40", "k3_v40"):
         for c in ("acc", "acc_sd", "fdyn", "fdyn_sd", "paper_acc", "paper_fdyn"):
             assert f"{c}_{cond}" in header
+
+
+def test_nsga_objective_is_the_traced_objective_and_simulate_bit_for_bit():
+    # NSGA-II's objective calls simulate's compiled programs back from its own program; the
+    # polish traces the simulator. Same numbers, and those of simulate itself.
+    import jax
+
+    from qcm_jax.simulate import simulate
+    from qcm_jax.vehicle import stiffness_damping
+
+    short = Scenario(road=RoadSpec(length=40.0))
+    problem = DesignProblem(scenario=short, n_seeds=3)
+    x = jnp.array([[1.3, 0.25], [2.2, 0.6], [3.7, 0.11]], jnp.float32)
+    args = objective_args(problem, [0, 1, 2])
+    traced, _ = make_objective(problem)
+    host, _ = make_objective(problem, differentiable=False)
+    a = np.asarray(jax.jit(traced)(x, args))
+    b = np.asarray(jax.jit(host)(x, args))
+    np.testing.assert_array_equal(a, b)
+    k_s, b_s = stiffness_damping(250.0, np.asarray(x[:, 0]), np.asarray(x[:, 1]))  # float32
+    m = simulate(short, k_s, b_s, [0, 1, 2])
+    np.testing.assert_array_equal(b[:, 0], np.asarray(jnp.mean(m.acc_rms, axis=0)))
+    np.testing.assert_array_equal(b[:, 1], np.asarray(jnp.mean(m.fdyn_rms, axis=0)))

@@ -5,11 +5,13 @@ import scipy.signal
 import jax.numpy as jnp
 from qcm_jax import road as road_lib
 from qcm_jax.simulate import (
+    MAX_ROAD_SAMPLES,
     STATUS_NONFINITE,
     STATUS_OK,
     Scenario,
     _plan,
-    _run_lanes,
+    _coef_program,
+    _stats_program,
     batch_metrics,
     n_inputs,
     plant,
@@ -153,9 +155,13 @@ def test_a_simulation_never_depends_on_its_batch(n_designs, max_batch):
 def test_second_call_does_not_recompile():
     k_s, b_s = DESIGNS
     simulate(PAPER, k_s, b_s, [0, 1])
-    before = _run_lanes._cache_size()
+    before = _compiled()
     simulate(PAPER, k_s * 1.1, b_s * 0.9, [5, 6])
-    assert _run_lanes._cache_size() == before
+    assert _compiled() == before
+
+
+def _compiled():
+    return _coef_program._cache_size(), _stats_program._cache_size()
 
 
 def test_new_physics_compiles_no_new_kernel():
@@ -164,19 +170,22 @@ def test_new_physics_compiles_no_new_kernel():
     sc = PAPER._replace(road=PAPER.road._replace(length=20.0))
     k_s, b_s = DESIGNS
     simulate(sc, k_s, b_s, [0, 1])
-    before = _run_lanes._cache_size()
+    before = _compiled()
     for change in ({"vehicle": PAPER_VEHICLE._replace(sprung_mass=260.0)},
                    {"vehicle": PAPER_VEHICLE._replace(tyre_stiffness=180e3, static_force=3e3)},
                    {"road": sc.road._replace(k=3.0)},
                    {"road": sc.road._replace(iso_class="C")},
                    {"transient": "discard", "settle_time": 0.002}):  # same step bucket
         simulate(sc._replace(**change), k_s, b_s, [0, 1])
-    assert _run_lanes._cache_size() == before
+    assert _compiled() == before
     a, b = (sc._replace(speed=v) for v in (30.0, 29.9))  # step counts 0.3 % apart
     assert step_bucket(n_inputs(a)) == step_bucket(n_inputs(b))
     simulate(a, k_s, b_s, [0, 1])
     simulate(b, k_s, b_s, [0, 1])
-    assert _run_lanes._cache_size() == before
+    assert _compiled() == before
+    # Any number of designs: one coefficient program (blocks of lanes) per structure.
+    simulate(sc, np.linspace(1e3, 4e4, 3000), np.full(3000, 900.0), [0, 1])
+    assert _compiled()[0] == before[0]
 
 
 def test_physical_parameters_are_data_not_constants():
@@ -266,7 +275,7 @@ def test_chunks_are_whole_lanes_with_little_padding(n_roads, n_designs, per_devi
     assert plan.chunks * plan.lanes >= total > (plan.chunks - 1) * plan.lanes
     # A chunk's roads fit its table, and the table fits the road memory cap.
     assert plan.rows >= min(n_roads, (plan.lanes - 1) // n_designs + 2)
-    assert plan.rows * n_samples <= max(2 * n_samples, 1 << 25)
+    assert plan.rows * n_samples <= max(2 * n_samples, MAX_ROAD_SAMPLES)
     # Padding: whole vectors, plus at most 1/16 of an octave on a single chunk, or a few
     # percent when the grid needs several chunks.
     least = -(-total // per_device) * per_device
