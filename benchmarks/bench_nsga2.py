@@ -11,9 +11,11 @@ each problem's generations for both, 5 seeds; ours in each mode of `--modes` ("d
 `nsga2.MUTATIONS`); pymoo's `NSGA2(pop_size=100)` in the same run. Hypervolume by moocore at
 the problem's reference point, of the final first front (ours `Result.f`, pymoo `res.F`).
 
-The speed modes write benchmarks/results/nsga2.json and print the tables. Hypervolume is the exact 2-D area
-at the reference point (1.1, 1.1) of each run's final first front (ours: `Result.f`; pymoo:
-`res.F`), computed by the same function for both (cross-checked against pymoo's HV indicator).
+The speed modes write benchmarks/results/nsga2.json and print the tables. Hypervolume there is
+the exact 2-D area at the reference point (1.1, 1.1) of each run's final first front (ours:
+`Result.f`; pymoo: `res.F`), computed by the same function for both (cross-checked against
+pymoo's HV indicator). The suite's pymoo runs can be kept with `--pymoo-cache FILE`
+(benchmarks/results/nsga2_suite_pymoo.json holds this run's: pymoo is deterministic per seed).
 Times: wall-clock per generation of a whole `minimize` call (initial population included),
 minimum over seeds; our compile time is the first call minus a warm call, reported apart.
 """

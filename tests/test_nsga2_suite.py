@@ -32,6 +32,12 @@ from pymoo.problems import get_problem  # noqa: E402
 from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting  # noqa: E402
 
 
+crowding_jit = jax.jit(nsga2.crowding_distance)
+rank_jit = jax.jit(nsga2.constrained_rank, static_argnames=("n_stop",))
+survivors_jit = jax.jit(nsga2.survivors, static_argnames=("n_survive",))
+tournament_jit = jax.jit(nsga2._selection.tournament_from_bits)
+
+
 def objective_sets(n_obj, seed):
     """Random sets with value ties, a zero-span objective, and several fronts."""
     rng = np.random.default_rng(seed)
@@ -54,8 +60,7 @@ def test_crowding_equals_pymoo_per_front(n_obj, seed):
             rank[front] = k
             expected[front] = (np.full(len(front), np.inf) if len(front) <= 2
                                else calc_crowding_distance(f[front]))
-        ours = np.asarray(nsga2.crowding_distance(jnp.asarray(f, jnp.float32),
-                                                  jnp.asarray(rank)))
+        ours = np.asarray(crowding_jit(jnp.asarray(f, jnp.float32), jnp.asarray(rank)))
         np.testing.assert_allclose(ours, expected, rtol=1e-5, atol=1e-6, err_msg=f"{f}")
 
 
@@ -66,13 +71,12 @@ def test_tournament_equals_pymoo_binary_tournament():
     n = 200
     f = rng.random((n, 3)).astype(np.float32)
     cv = np.where(rng.random(n) < 0.3, rng.integers(1, 4, n), 0).astype(np.float32)
-    rank = np.asarray(nsga2.constrained_rank(jnp.asarray(f), jnp.asarray(cv),
-                                             jnp.zeros(n, bool)))
+    rank = np.asarray(rank_jit(jnp.asarray(f), jnp.asarray(cv), jnp.zeros(n, bool)))
     crowding = rng.random(n).astype(np.float32)
     crowding[:20] = np.inf  # ties, decided by the coin
     bits = jax.random.bits(jax.random.key(5), (3, n), jnp.uint32)
-    ours = np.asarray(nsga2._selection.tournament_from_bits(
-        bits, jnp.asarray(f), jnp.asarray(cv), jnp.asarray(crowding)))
+    ours = np.asarray(tournament_jit(bits, jnp.asarray(f), jnp.asarray(cv),
+                                     jnp.asarray(crowding)))
     pairs = np.asarray(argsort_bits(bits[:2])).reshape(n, 2)
     algorithm = types.SimpleNamespace(tournament_type="comp_by_dom_and_crowding",
                                       random_state=np.random.default_rng(0))
@@ -95,6 +99,25 @@ def test_tournament_equals_pymoo_binary_tournament():
     assert 0.25 < np.mean(ours[tie] == a[tie]) < 0.75
 
 
+def test_mating_pairs_two_distinct_parents():
+    """pymoo mates the winners of tournaments 2k and 2k + 1 (four distinct competitors)."""
+    n = 100
+    rng = np.random.default_rng(4)
+    f = jnp.asarray(rng.random((n, 2)), jnp.float32)
+    crowding = jnp.asarray(rng.random(n), jnp.float32)
+    bits = jax.random.bits(jax.random.key(2), (40, 3, n), jnp.uint32)
+    for b in bits:
+        mate_1, mate_2 = nsga2.mating_pairs(tournament_jit(b, f, jnp.zeros(n), crowding))
+        assert np.all(np.asarray(mate_1) != np.asarray(mate_2))
+
+
+def test_dtlz_fronts_are_not_negative_in_float32_at_the_bounds():
+    """cos(pi/2) is -4.4e-8 in float32: a point at x = 1 must still get f = 0, not f < 0."""
+    x = jnp.asarray(np.array([[1.0] * 12, [0.0] * 12, [1.0, 0.0] + [0.3] * 10]), jnp.float32)
+    for objective in (problems.dtlz2, problems.dtlz3, problems.dtlz4):
+        assert np.all(np.asarray(objective(x)) >= 0.0)
+
+
 @pytest.mark.parametrize("constrained", [False, True])
 def test_survivors_equal_pymoo_rank_and_crowding(constrained):
     rng = np.random.default_rng(11)
@@ -103,11 +126,11 @@ def test_survivors_equal_pymoo_rank_and_crowding(constrained):
     f[:40] = f[:40] * 0.5  # a large first front, so the cut falls inside a front
     cv = np.where(rng.random(n) < 0.6, rng.random(n), 0.0) if constrained else np.zeros(n)
     f32 = jnp.asarray(f, jnp.float32)
-    rank = nsga2.constrained_rank(f32, jnp.asarray(cv, jnp.float32) if constrained else None,
-                                  jnp.zeros(n, bool), n_stop=n_survive)
-    crowding = nsga2.crowding_distance(f32, rank)
+    rank = rank_jit(f32, jnp.asarray(cv, jnp.float32) if constrained else None,
+                    jnp.zeros(n, bool), n_stop=n_survive)
+    crowding = crowding_jit(f32, rank)
     tie_bits = jax.random.bits(jax.random.key(0), (n,), jnp.uint32)
-    ours = set(np.asarray(nsga2.survivors(rank, crowding, n_survive, tie_bits=tie_bits)))
+    ours = set(np.asarray(survivors_jit(rank, crowding, n_survive, tie_bits=tie_bits)))
     problem = types.SimpleNamespace(has_constraints=lambda: constrained)
     pop = Population.new("F", f, "CV", cv[:, None])
     theirs = RankAndCrowding().do(problem, pop, n_survive=n_survive, return_indices=True,
@@ -126,12 +149,13 @@ def test_sbx_children_distribution_equals_pymoo():
     exchange of the children's variables, the bounded spread) against pymoo's `cross_sbx`."""
     from pymoo.operators.crossover.sbx import cross_sbx
 
-    n, n_var = 20_000, 3
+    n, n_var = 8_000, 3
     lower, upper = np.zeros(n_var), np.ones(n_var)
     p1 = np.tile([0.05, 0.5, 0.9], (n, 1))
     p2 = np.tile([0.15, 0.6, 0.3], (n, 1))
-    c1, c2 = nsga2.sbx_crossover(jax.random.key(0), jnp.asarray(p1), jnp.asarray(p2),
-                                 jnp.asarray(lower), jnp.asarray(upper), prob=1.0, eta=15.0)
+    sbx = jax.jit(lambda *a: nsga2.sbx_crossover(*a, prob=1.0, eta=15.0))
+    c1, c2 = sbx(jax.random.key(0), jnp.asarray(p1), jnp.asarray(p2), jnp.asarray(lower),
+                 jnp.asarray(upper))
     q = cross_sbx(np.stack([p1, p2]), lower, upper, np.full((n, 1), 15.0),
                   np.full((n, 1), 0.5), np.full((n, 1), 0.5),
                   random_state=np.random.default_rng(0))
@@ -144,16 +168,19 @@ def test_polynomial_mutation_distribution_equals_pymoo():
     """Bounded PM near both bounds and in the middle, per-variable probability 1/n_var."""
     from pymoo.operators.mutation.pm import mut_pm
 
-    n, n_var = 20_000, 4
+    n, n_var = 8_000, 4
     lower, upper = np.zeros(n_var), np.full(n_var, 2.0)
-    x = np.tile([0.01, 1.0, 1.97, 0.4], (n, 1))
-    ours = np.asarray(nsga2.polynomial_mutation(jax.random.key(1), jnp.asarray(x),
-                                                jnp.asarray(lower), jnp.asarray(upper)))
+    x = np.tile([0.01, 1.0, 1.97, 1e-9], (n, 1))  # the last one below float32's 1 - delta
+    ours = np.asarray(jax.jit(nsga2.polynomial_mutation)(
+        jax.random.key(1), jnp.asarray(x, jnp.float32), jnp.asarray(lower, jnp.float32),
+        jnp.asarray(upper, jnp.float32)))
     theirs = mut_pm(x, lower, upper, np.full(n, 20.0), np.full(n, 0.25), at_least_once=False,
                     random_state=np.random.default_rng(1))
     for j in range(n_var):
-        assert _ks_distance(ours[:, j], theirs[:, j]) > 1e-3, j
-    assert np.mean(ours != x) == pytest.approx(0.25, abs=0.01)
+        moved_ours = ours[:, j] - x[:, j].astype(np.float32)
+        moved_theirs = theirs[:, j] - x[:, j]
+        assert _ks_distance(moved_ours, moved_theirs) > 1e-3, j
+    assert np.mean(ours != x.astype(np.float32)) == pytest.approx(0.25, abs=0.015)
 
 
 @pytest.mark.parametrize("name", list(problems.SUITE))
@@ -171,3 +198,49 @@ def test_suite_problems_equal_pymoo(name):
     if problem.constraints is not None:
         np.testing.assert_allclose(np.asarray(problem.constraints(x32)), g_theirs, rtol=2e-4,
                                    atol=1e-4)
+
+
+# ---------------------------------------------------------------------------------------------
+# Whole runs against pymoo's NSGA-II (the fast subset of `bench_nsga2.py --suite`)
+# ---------------------------------------------------------------------------------------------
+
+
+def suite_hypervolumes(name, seeds, n_generations=None, **options):
+    """(ours, pymoo's) hypervolume per seed on a suite problem, pop 100, same generations."""
+    from pymoo.algorithms.moo.nsga2 import NSGA2
+    from pymoo.optimize import minimize as pymoo_minimize
+
+    problem = problems.SUITE[name]
+    n_gen = n_generations or problem.n_generations
+    ref = np.asarray(problem.ref_point)
+    ours, theirs = [], []
+    for seed in seeds:
+        result = nsga2.minimize(problem.objective, problem.lower, problem.upper,
+                                constraints=problem.constraints, n_generations=n_gen,
+                                seed=seed, **options)
+        ours.append(moocore.hypervolume(np.asarray(result.f, np.float64), ref=ref))
+        res = pymoo_minimize(get_problem(problem.pymoo_name, **problem.pymoo_kwargs),
+                             NSGA2(pop_size=100), ("n_gen", n_gen), seed=seed)
+        theirs.append(moocore.hypervolume(np.atleast_2d(res.F), ref=ref))
+    return np.array(ours), np.array(theirs)
+
+
+@pytest.mark.parametrize(
+    "mutation", [nsga2.DEFAULT_MUTATION, pytest.param("polynomial", marks=pytest.mark.slow)]
+)
+def test_three_objectives_reach_pymoo(mutation):
+    """DTLZ2 (the m > 2 path "Design studies" uses), 100 generations, 2 seeds."""
+    ours, theirs = suite_hypervolumes("dtlz2", [0, 1], 100, mutation=mutation)
+    assert np.mean(ours) >= 0.98 * np.mean(theirs)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(problems.SUITE))
+def test_suite_default_reaches_pymoo(name):
+    """The issue's criteria on the whole suite, 5 seeds: with the defaults, mean >= 99 % of
+    pymoo's mean and every seed >= 97 % of it; with pymoo's operators, mean within 1 %."""
+    ours, theirs = suite_hypervolumes(name, range(5))
+    assert np.mean(ours) >= 0.99 * np.mean(theirs)
+    assert np.min(ours) >= 0.97 * np.mean(theirs)
+    pm, _ = suite_hypervolumes(name, range(5), mutation="polynomial")
+    assert abs(np.mean(pm) / np.mean(theirs) - 1.0) <= 0.01

@@ -8,7 +8,7 @@ from ._algorithm import DEFAULT_MUTATION, MUTATIONS, History, Options, Result, S
 from ._crowding import crowding_distance
 from ._indicators import hypervolume_2d, spread
 from ._minimize import final_front, minimize, state_from_arrays, state_to_arrays
-from ._selection import binary_tournament, duplicate_rows, survivors
+from ._selection import binary_tournament, duplicate_rows, mating_pairs, survivors
 from ._sorting import constrained_rank, nondominated_rank
 from ._variation import polynomial_mutation, sbx_crossover
 
@@ -29,6 +29,7 @@ __all__ = [
     "constrained_rank",
     "crowding_distance",
     "binary_tournament",
+    "mating_pairs",
     "duplicate_rows",
     "survivors",
     "sbx_crossover",

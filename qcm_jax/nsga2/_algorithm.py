@@ -21,7 +21,7 @@ from ._crowding import crowding_distance
 from ._indicators import hypervolume_2d, spread
 from ._order import lexsort
 from ._random import THREEFRY_UNROLLED
-from ._selection import duplicate_rows, survivors, tournament_from_bits
+from ._selection import duplicate_rows, mating_pairs, survivors, tournament_from_bits
 from ._sorting import constrained_rank
 from ._variation import (
     gaussian_from_bits,
@@ -38,9 +38,12 @@ __all__ = [
     "CHUNK",
 ]
 
-MUTATIONS = ("polynomial", "gaussian_one_fifth", "gaussian_self_adaptive")
-# The better hypervolume on ZDT1-3 (benchmarks/README.md); pymoo's default is "polynomial".
-DEFAULT_MUTATION = "gaussian_one_fifth"
+MUTATIONS = ("polynomial", "gaussian_one_fifth", "gaussian_self_adaptive", "mixed")
+# Chosen on the whole peer suite (benchmarks/README.md, `bench_nsga2.py --suite`): "mixed"
+# reaches >= 100 % of pymoo's mean hypervolume on all 13 problems and no seed falls below
+# 97.9 % of it; "gaussian_one_fifth" alone lost DTLZ3 (a seed stuck on a local front) and
+# "gaussian_self_adaptive" ZDT4. pymoo's own default is "polynomial".
+DEFAULT_MUTATION = "mixed"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,7 +51,11 @@ class Options:
     """Static settings of NSGA-II (hashable: part of the compilation cache key).
 
     Attributes:
-        mutation: one of `MUTATIONS`.
+        mutation: one of `MUTATIONS`: "polynomial" (pymoo's PM), "gaussian_one_fifth"
+            (evosax's Gaussian, one global step by the one-fifth rule),
+            "gaussian_self_adaptive" (per-individual log-normal step), "mixed" (the default:
+            each offspring mutated by one of PM and the one-fifth Gaussian, half each; the
+            Gaussian's exploration on ZDT, PM's local steps on the multimodal DTLZ1/3).
         pareto_fraction: None for plain NSGA-II, or p in (0, 1] for controlled elitism
             (at most the fraction p of the population on the first front; MATLAB uses 0.35).
         crossover_prob: probability that a mating uses SBX (pymoo: 0.9).
@@ -249,11 +256,7 @@ def _step(state, args, draws: _Draws, *, objective, constraints, options):
     winners = tournament_from_bits(
         bits_select.reshape(3, pop_size), state.f, state.violation, state.crowding
     )
-    # Mating k pairs the winners of tournaments 2k and 2k + 1, as pymoo's TournamentSelection:
-    # their four competitors are consecutive in one permutation, so the two parents are
-    # distinct individuals (pairing tournaments k and k + half, from different permutations,
-    # mated an individual with itself in ~4 % of the matings, copies that survival discards).
-    mate_1, mate_2 = winners[0::2], winners[1::2]
+    mate_1, mate_2 = mating_pairs(winners)
     child_1, child_2 = sbx_from_bits(
         bits_mating,
         bits_cross.reshape(half, n_var),
@@ -271,30 +274,29 @@ def _step(state, args, draws: _Draws, *, objective, constraints, options):
     # the placeholder parents (NaN objectives) all lose the survival.
     first = state.generation < 0
     sigma_children = jnp.concatenate([state.sigma[mate_1], state.sigma[mate_2]])
+    if options.mutation == "gaussian_self_adaptive":
+        sigma_mates = jnp.concatenate([state.sigma[mate_2], state.sigma[mate_1]])
+        sigma_children = self_adapted_sigma(
+            key_sigma, sigma_children, sigma_mates, tau=1.0 / np.sqrt(n_var)
+        )
+    if options.mutation != "gaussian_one_fifth" and options.mutation != "gaussian_self_adaptive":
+        polynomial = polynomial_from_bits(
+            bits_mutate, crossed, state.lower, state.upper, eta=options.mutation_eta,
+            prob_var=options.mutation_prob,
+        )
+    if options.mutation != "polynomial":
+        gaussian = gaussian_from_bits(
+            draws.noise, bits_mutate, crossed, sigma_children, state.lower, state.upper,
+            prob_var=options.mutation_prob,
+        )
     if options.mutation == "polynomial":
-        children = polynomial_from_bits(
-            bits_mutate,
-            children,
-            state.lower,
-            state.upper,
-            eta=options.mutation_eta,
-            prob_var=options.mutation_prob,
-        )
+        children = polynomial
+    elif options.mutation == "mixed":
+        # Bit 0 of the offspring's word (`uniform_from_bits` reads bits 8-31) picks the kind.
+        use_gaussian = (bits_individual & 1) == 1
+        children = jnp.where(use_gaussian[:, None], gaussian, polynomial)
     else:
-        if options.mutation == "gaussian_self_adaptive":
-            sigma_mates = jnp.concatenate([state.sigma[mate_2], state.sigma[mate_1]])
-            sigma_children = self_adapted_sigma(
-                key_sigma, sigma_children, sigma_mates, tau=1.0 / np.sqrt(n_var)
-            )
-        children = gaussian_from_bits(
-            draws.noise,
-            bits_mutate,
-            children,
-            sigma_children,
-            state.lower,
-            state.upper,
-            prob_var=options.mutation_prob,
-        )
+        children = gaussian
     # pymoo's Mutation.do: an offspring keeps its mutation with probability `prob` (0.9).
     mutated = uniform_from_bits(bits_individual, state.x.dtype) < options.mutation_individual_prob
     children = jnp.where(mutated[:, None], children, crossed)
@@ -328,7 +330,7 @@ def _step(state, args, draws: _Draws, *, objective, constraints, options):
     keep = survivors(rank, crowding, pop_size, options.pareto_fraction, eligible, bits_ties)
 
     sigma = sigma_all[keep]
-    if options.mutation == "gaussian_one_fifth":
+    if options.mutation in ("gaussian_one_fifth", "mixed"):
         success_rate = jnp.mean(keep >= pop_size, dtype=sigma.dtype)
         sigma = jnp.where(first, sigma, one_fifth_rule(sigma, success_rate))
     x, f, violation = x_all[keep], f_all[keep], violation_all[keep]

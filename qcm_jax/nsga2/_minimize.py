@@ -213,9 +213,12 @@ def minimize(
         seed: non-negative integer; the same seed gives bit-identical results.
         constraints: optional `constraints(x, *args)` -> (pop_size, n_con), feasible where
             every g <= 0; handled feasibility-first on the sum of positive g.
-        mutation: "polynomial" (pymoo's PM, eta = mutation_eta), "gaussian_one_fifth"
-            (evosax Gaussian, global step by the one-fifth rule) or "gaussian_self_adaptive"
-            (evosax Gaussian, per-individual log-normal self-adapted step).
+        mutation: "mixed" (default: each offspring gets pymoo's PM or evosax's Gaussian with
+            the one-fifth-rule step, half each; chosen on the peer suite of
+            benchmarks/README.md), "polynomial" (pymoo's PM, eta = mutation_eta: with the
+            other defaults, pymoo's NSGA-II), "gaussian_one_fifth" (evosax Gaussian, global
+            step by the one-fifth rule) or "gaussian_self_adaptive" (evosax Gaussian,
+            per-individual log-normal self-adapted step).
         pareto_fraction: None for plain NSGA-II, or p in (0, 1] for controlled elitism.
         ref_point: (n_obj,) hypervolume reference point for `history`, fixed over the run;
             None: nadir of the initial population plus 10 % of its nadir - ideal range.

@@ -150,7 +150,8 @@ def srn_front(n_points: int = 2000) -> np.ndarray:
 
 
 def zdt4(x: jax.Array) -> jax.Array:
-    """ZDT4: ZDT1's front behind 21^9 local fronts, g = 1 + 10 (n - 1) + sum(x^2 - 10 cos 4 pi x)."""
+    """ZDT4: ZDT1's front behind 21^9 local fronts, g = 1 + 10 (n - 1) + sum(x^2 - 10 cos 4pi x).
+    """
     f1 = x[:, 0]
     rest = x[:, 1:]
     g = 1.0 + 10.0 * rest.shape[1] + jnp.sum(rest**2 - 10.0 * jnp.cos(4.0 * jnp.pi * rest), axis=1)

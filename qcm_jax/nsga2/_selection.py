@@ -8,7 +8,7 @@ from jax import lax
 
 from ._order import PACKED_MAX, argsort_bits, lexsort
 
-__all__ = ["binary_tournament", "duplicate_rows", "survivors"]
+__all__ = ["binary_tournament", "mating_pairs", "duplicate_rows", "survivors"]
 
 
 def binary_tournament(
@@ -66,6 +66,22 @@ def tournament_from_bits(
     by_dominance = a_dominates | (~b_dominates & by_crowding)
     a_wins = jnp.where((cv_a > 0) | (cv_b > 0), by_violation, by_dominance)
     return jnp.where(a_wins, a, b).astype(jnp.int32)
+
+
+def mating_pairs(winners: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The two parents of each mating: winners of tournaments 2k and 2k + 1, as pymoo's
+    `TournamentSelection`. Their four competitors are consecutive in one permutation, so the
+    parents are distinct individuals whenever N is a multiple of 4 (pairing tournaments k and
+    k + N/2, from different permutations, mated an individual with itself in ~4 % of the
+    matings, copies that survival then discards).
+
+    Args:
+        winners: (N,) tournament winners, N even.
+
+    Returns:
+        Two (N/2,) index arrays.
+    """
+    return winners[0::2], winners[1::2]
 
 
 def _row_hashes(x: jax.Array, count: int = 2) -> list[jax.Array]:

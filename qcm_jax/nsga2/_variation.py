@@ -1,7 +1,9 @@
 """Variation operators: SBX crossover, polynomial mutation and evosax's Gaussian mutation.
 
-SBX and polynomial mutation follow pymoo 0.6 (`cross_sbx`, `mut_pm`) so that the defaults
-reproduce pymoo's NSGA-II. The Gaussian mutation is evosax's
+SBX and polynomial mutation follow pymoo 0.6 (`cross_sbx`, `mut_pm`) so that
+`mutation="polynomial"` reproduces pymoo's NSGA-II (tests/test_nsga2_suite.py compares the
+children's distributions with pymoo's functions); PM is written so that it keeps moving a
+variable near its bound in float32 (see `polynomial_from_bits`). The Gaussian mutation is evosax's
 `simple_ga.mutation(key, x, std) = x + std * normal`, with the step size scaled to each
 variable's range and adapted over the run, either by Rechenberg's one-fifth success rule (as
 evosax's MR15_GA) or by log-normal self-adaptation of a per-individual step (as SAMR_GA).
@@ -141,15 +143,29 @@ def polynomial_from_bits(bits, x, lower, upper, *, eta, prob_var):
     u = r / prob_var
     # pymoo's two branches are one formula: u <= 0.5 moves down with (u, delta to lower),
     # u > 0.5 moves up with (1 - u, delta to upper) and the opposite sign:
-    #   val = 2 v + (1 - 2 v) (1 - delta)^(eta + 1),  step = val^(1 / (eta + 1)) - 1.
-    # Written with log1p / expm1: near a bound (delta below float32's 6e-8) the direct form
-    # rounds 1 - delta to 1 and the step to 0, a floor pymoo meets only at float64's 1e-16;
-    # ZDT6's g = 1 + 9 mean(x)^(1/4) turns that floor into a 2-9 % loss of hypervolume.
+    #   w = (1 - 2 v) (1 - (1 - delta)^m),  step = (1 - w)^(1/m) - 1,  m = eta + 1.
+    # Both use three-term series where their argument is small: the direct form rounds
+    # 1 - delta to 1 for delta below float32's 6e-8 and the step to 0, a floor pymoo meets only
+    # at float64's 1e-16; ZDT6's g = 1 + 9 mean(x)^(1/4) turned that floor into an 8 % loss of
+    # hypervolume. (log1p / expm1 do the same, at twice the cost of the step on XLA:CPU.)
     down = u <= 0.5
     v = jnp.where(down, u, 1.0 - u)
     delta = jnp.where(down, x - lower, upper - x) / span
-    one_minus_val = (1.0 - 2.0 * v) * -jnp.expm1((eta + 1.0) * jnp.log1p(-delta))
-    step = jnp.expm1(jnp.log1p(-one_minus_val) / (eta + 1.0))
+    m = eta + 1.0
+    a = 1.0 / m
+    # Relative error of the series below the switch points: ~C(m, 4) delta^3 / m < 3e-7 and
+    # ~w^3 / 8 < 2e-7 at eta = 20.
+    lost = jnp.where(
+        delta < 1e-3,
+        m * delta * (1.0 - (m - 1.0) / 2.0 * delta * (1.0 - (m - 2.0) / 3.0 * delta)),
+        1.0 - _power(1.0 - delta, m),
+    )
+    w = (1.0 - 2.0 * v) * lost
+    step = jnp.where(
+        w < 1e-2,
+        -w * a * (1.0 + w * (1.0 - a) / 2.0 * (1.0 + w * (2.0 - a) / 3.0)),
+        _power(1.0 - w, a) - 1.0,
+    )
     mutated = jnp.clip(x + jnp.where(down, step, -step) * span, lower, upper)
     return jnp.where(mutate, mutated, x)
 
