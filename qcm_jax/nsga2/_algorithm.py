@@ -44,6 +44,10 @@ MUTATIONS = ("polynomial", "gaussian_one_fifth", "gaussian_self_adaptive", "mixe
 # 97.9 % of it; "gaussian_one_fifth" alone lost DTLZ3 (a seed stuck on a local front) and
 # "gaussian_self_adaptive" ZDT4. pymoo's own default is "polynomial".
 DEFAULT_MUTATION = "mixed"
+# In "mixed" the Gaussian explores and PM refines, so the Gaussian's step never falls below
+# 5 % of the range: with the one-fifth rule's 1e-5 floor, 1 ZDT4 seed in 20 (2 in 20 for
+# "gaussian_one_fifth") shrank its step and stayed on a local front at 79 % of pymoo's HV.
+MIXED_SIGMA_MIN = 0.05
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,8 +58,9 @@ class Options:
         mutation: one of `MUTATIONS`: "polynomial" (pymoo's PM), "gaussian_one_fifth"
             (evosax's Gaussian, one global step by the one-fifth rule),
             "gaussian_self_adaptive" (per-individual log-normal step), "mixed" (the default:
-            each offspring mutated by one of PM and the one-fifth Gaussian, half each; the
-            Gaussian's exploration on ZDT, PM's local steps on the multimodal DTLZ1/3).
+            each offspring mutated by one of PM and the one-fifth Gaussian, half each, the
+            Gaussian's step kept >= MIXED_SIGMA_MIN; the Gaussian's exploration on ZDT,
+            PM's local steps on the multimodal ZDT4 and DTLZ1/3).
         pareto_fraction: None for plain NSGA-II, or p in (0, 1] for controlled elitism
             (at most the fraction p of the population on the first front; MATLAB uses 0.35).
         crossover_prob: probability that a mating uses SBX (pymoo: 0.9).
@@ -332,7 +337,8 @@ def _step(state, args, draws: _Draws, *, objective, constraints, options):
     sigma = sigma_all[keep]
     if options.mutation in ("gaussian_one_fifth", "mixed"):
         success_rate = jnp.mean(keep >= pop_size, dtype=sigma.dtype)
-        sigma = jnp.where(first, sigma, one_fifth_rule(sigma, success_rate))
+        floor = MIXED_SIGMA_MIN if options.mutation == "mixed" else 1e-5
+        sigma = jnp.where(first, sigma, one_fifth_rule(sigma, success_rate, sigma_min=floor))
     x, f, violation = x_all[keep], f_all[keep], violation_all[keep]
     rank, crowding = rank[keep], crowding[keep]
     hv, n_fronts, spr = _indicators(f, violation, rank, ref_point)

@@ -214,7 +214,7 @@ def minimize(
         constraints: optional `constraints(x, *args)` -> (pop_size, n_con), feasible where
             every g <= 0; handled feasibility-first on the sum of positive g.
         mutation: "mixed" (default: each offspring gets pymoo's PM or evosax's Gaussian with
-            the one-fifth-rule step, half each; chosen on the peer suite of
+            the one-fifth-rule step, >= 5 % of the range, half each; chosen on the peer suite of
             benchmarks/README.md), "polynomial" (pymoo's PM, eta = mutation_eta: with the
             other defaults, pymoo's NSGA-II), "gaussian_one_fifth" (evosax Gaussian, global
             step by the one-fifth rule) or "gaussian_self_adaptive" (evosax Gaussian,
