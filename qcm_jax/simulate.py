@@ -42,7 +42,7 @@ import numpy as np
 from jax import lax
 from jax.sharding import PartitionSpec
 
-from qcm_jax import distributed, native, weighting
+from qcm_jax import distributed, limits, native, weighting
 from qcm_jax import road as road_lib
 from qcm_jax.discretize import discretize
 from qcm_jax.types import (
@@ -317,7 +317,10 @@ def lane_statistics(pack, roads, road_of, sizes, *, comfort: str = "unweighted",
     else:
         coef, f_static = _unpack(pack, n_states, n_outputs, mask)
         sums, fmax, lift = _scan_statistics(coef, f_static, roads, road_of, sizes, unroll)
-    count = (sizes[1] - sizes[0]).astype(dtype)
+    # A count per lane behind a barrier: XLA divides by a broadcast scalar as a multiplication
+    # by its reciprocal, in some programs and not others; this is an IEEE division everywhere.
+    count = lax.optimization_barrier(
+        jnp.broadcast_to((sizes[1] - sizes[0]).astype(dtype), fmax.shape))
     acc, fdyn, travel = (jnp.sqrt(s / count) for s in sums)
     finite = jnp.isfinite(acc) & jnp.isfinite(fdyn) & jnp.isfinite(travel) & jnp.isfinite(fmax)
     status = jnp.where(finite, STATUS_OK, STATUS_NONFINITE).astype(jnp.int32)
@@ -336,9 +339,9 @@ _stats_program = jax.jit(lane_statistics,
                          compiler_options=KERNEL_COMPILER_OPTIONS)
 
 
-def _blocked_run(vehicle, k_s, b_s, road_of, roads, sizes, dt, *, hold, comfort, dtype,
-                 kernel, unroll) -> Metrics:
-    """:func:`lane_metrics` as the two programs above (lanes already whole vectors)."""
+def _blocked_pack(vehicle, k_s, b_s, dt, *, hold, comfort, dtype) -> np.ndarray:
+    """:func:`lane_coefficients` of ``n`` lanes (whole vectors) as blocks of
+    :data:`COEF_BLOCK` through one compiled program; ``(K, n)`` on the host."""
     n = k_s.shape[0]
     parts = []
     for b0 in range(0, n, COEF_BLOCK):
@@ -346,7 +349,15 @@ def _blocked_run(vehicle, k_s, b_s, road_of, roads, sizes, dt, *, hold, comfort,
         veh = Vehicle(*(np.asarray(f)[take] for f in vehicle))
         parts.append(np.asarray(_coef_program(veh, k_s[take], b_s[take], dt, hold=hold,
                                               comfort=comfort, dtype=dtype)))
-    pack = np.concatenate(parts, axis=1)[:, :n]
+    return np.concatenate(parts, axis=1)[:, :n]
+
+
+def _blocked_run(vehicle, k_s, b_s, road_of, roads, sizes, dt, *, hold, comfort, dtype,
+                 kernel, unroll, stats=None) -> Metrics:
+    """:func:`lane_metrics` as the two programs above (lanes already whole vectors)."""
+    pack = _blocked_pack(vehicle, k_s, b_s, dt, hold=hold, comfort=comfort, dtype=dtype)
+    if stats is not None:
+        return stats(pack, road_of, roads, sizes)
     return _stats_program(pack, roads, road_of, sizes, comfort=comfort, dtype=dtype,
                           kernel=kernel, unroll=unroll)
 
@@ -565,6 +576,9 @@ def simulate(
     if validate:
         if k_s.shape != b_s.shape or k_s.ndim != 1:
             raise ValueError(f"k_s, b_s: shapes {k_s.shape} and {b_s.shape} must be equal and 1-D")
+        samples = limits.road_sizes(scenario.road, scenario.speed, scenario.dt)[0]
+        limits.check_simulation(scenario, seeds.size, k_s.size, method=method, roads_at_once=min(
+            seeds.size, max(2, MAX_ROAD_SAMPLES // max(1, int(min(samples, 2**62))))))
         validate_design(k_s, b_s)
         _validate_seeds(seeds)
         validate_scenario(scenario, k_s)
@@ -636,26 +650,37 @@ def _validate_seeds(seeds: np.ndarray) -> None:
 
 @functools.lru_cache(maxsize=64)
 def _runner(hold, comfort, dtype, kernel, unroll, mesh):
-    """The compiled chunk program: ``run(vehicle, k_s, b_s, road_of, roads, sizes, dt)``.
+    """The compiled chunk programs: ``run(vehicle, k_s, b_s, road_of, roads, sizes, dt)`` on
+    host arrays of whole SIMD vectors of lanes.
 
-    With a mesh the lanes are split over its devices (``shard_map``, roads replicated): every
-    device runs the whole kernel on its own lanes, with no collective at all (letting the SPMD
-    partitioner split the batched ``expm`` instead inserted cross-device reductions that
-    deadlocked XLA:CPU at a few thousand designs).
+    With a mesh the kernel's lanes are split over its devices (``shard_map``, roads
+    replicated): every device runs the kernel on its own lanes, with no collective at all
+    (letting the SPMD partitioner split the batched ``expm`` instead inserted cross-device
+    reductions that deadlocked XLA:CPU at a few thousand designs).
     """
     static = dict(hold=hold, comfort=comfort, dtype=dtype, kernel=kernel, unroll=unroll)
     if mesh is None:
         return partial(_blocked_run, **static)
     lane, rep = PartitionSpec(distributed.AXIS), PartitionSpec()
 
-    def run(vehicle, k_s, b_s, road_of, roads, sizes, dt):
-        return lane_metrics(vehicle, k_s, b_s, road_of, roads, sizes, dt, **static)
+    def run(pack, road_of, roads, sizes):
+        return lane_statistics(pack, roads, road_of, sizes, comfort=comfort, dtype=dtype,
+                               kernel=kernel, unroll=unroll)
 
-    mapped = jax.shard_map(run, mesh=mesh,
-                           in_specs=(Vehicle(*([lane] * 5)), lane, lane, lane, rep, rep, rep),
-                           out_specs=Metrics(*([lane] * len(Metrics._fields))),
-                           check_vma=False)
-    return jax.jit(mapped, compiler_options=KERNEL_COMPILER_OPTIONS)
+    mapped = jax.jit(jax.shard_map(run, mesh=mesh,
+                                   in_specs=(PartitionSpec(None, distributed.AXIS), lane, rep,
+                                             rep),
+                                   out_specs=Metrics(*([lane] * len(Metrics._fields))),
+                                   check_vma=False), compiler_options=KERNEL_COMPILER_OPTIONS)
+
+    def sharded(pack, road_of, roads, sizes):
+        specs = (PartitionSpec(None, distributed.AXIS), lane, rep, rep)
+        return mapped(*(distributed.to_global(np.asarray(a), mesh, sp)
+                        for a, sp in zip((pack, road_of, roads, sizes), specs)))
+
+    # The coefficients as on one device (the same program, so the same bits), the kernel on
+    # every device's share of the lanes.
+    return partial(_blocked_run, stats=sharded, **static)
 
 
 def _next_pow2(n: int) -> int:
@@ -729,13 +754,7 @@ def _chunked(run, scenario: Scenario, k_s, b_s, seeds, dtype, max_batch: int, on
             rows = _pad(seeds[r0 : r0 + plan.rows], plan.rows)
             table_key, table = r0, _road_buffer(scenario, rows, dtype, t_buf)
         road_of = (road - r0).astype(np.int32)
-        args = [vehicle, k_s[design], b_s[design], road_of, table, sizes, dt]
-        if mesh is not None:
-            lane, rep = PartitionSpec(distributed.AXIS), PartitionSpec()
-            args = [jax.tree.map(lambda x, s=spec: distributed.to_global(np.asarray(x), mesh, s),
-                                 a) for a, spec in zip(args, (lane, lane, lane, lane, rep, rep,
-                                                              rep))]
-        got = run(*args)
+        got = run(vehicle, k_s[design], b_s[design], road_of, table, sizes, dt)
         for o, f in zip(out, got):
             o[i0 : i0 + n_real] = distributed.to_host(f)[:n_real]
         if on_chunk is not None:
@@ -778,6 +797,7 @@ def trajectories(scenario: Scenario, k_s, b_s, seeds=(0,), *, dtype=jnp.float32)
     k_s = np.atleast_1d(np.asarray(k_s, np.float64))
     b_s = np.atleast_1d(np.asarray(b_s, np.float64))
     seeds = np.atleast_1d(np.asarray(seeds))
+    limits.check_trajectory(scenario, k_s.size, seeds.size)
     validate_design(k_s, b_s)
     _validate_seeds(seeds)
     validate_scenario(scenario, k_s)

@@ -1,0 +1,184 @@
+"""What a user waits for besides the kernel: start-up, compilation, I/O — per command.
+
+Every run is a fresh Python process calling ``qcm_jax.cli.main(argv)`` (what the ``qcm-jax``
+console script does), timed from process start to exit, with JAX's own compile events counted
+(``jax.monitoring``: ``/jax/core/compile/backend_compile_duration`` is one XLA compilation;
+persistent-cache hits are counted apart):
+
+* **cold**: no compilation cache at all (``QCM_JAX_CACHE_DIR=off``, JAX's variables removed);
+  the native kernel's build cache is kept (it is built once per machine, ~3 s);
+* **warm**: a fresh process with a persistent compilation cache that an earlier run of the
+  same command filled (what every run after the first sees);
+* **hot**: the same command a second time *in the same process* (nothing left to compile or
+  import): what the simulations, road synthesis and file writing themselves cost.
+
+Commands: ``simulate`` (a small grid), ``sweep`` (100,000 designs × 1 road, no figures),
+``optimize`` (the default NSGA-II run) and ``reproduce`` (the paper end to end); and the Monte
+Carlo pair: 1 design × 100,000 roads beside 100,000 designs × 1 road, with peak RSS. The
+sweep's throughput is compared with ``scipy.signal.lsim`` timed in the same run on the same
+samples (one simulation at a time, as the paper's MATLAB ``lsim``).
+
+Usage::
+
+    python benchmarks/bench_fixed_costs.py            # ~10 min; results/fixed_costs.json
+    python benchmarks/bench_fixed_costs.py --quick    # small sizes, a smoke test
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _common as C  # noqa: E402
+
+_PROBE = """
+import time as _time
+_t0 = _time.perf_counter()
+from jax import monitoring as _mon
+_compiles, _hits = [], []
+def _listen(name, secs, **kw):
+    if name == "/jax/core/compile/backend_compile_duration":
+        _compiles.append(secs)
+    elif name == "/jax/compilation_cache/cache_retrieval_time_sec":
+        _hits.append(secs)
+_mon.register_event_duration_secs_listener(_listen)
+from qcm_jax.cli import main as _main
+_t1 = _time.perf_counter()
+_rc = _main({argv!r})
+_t2 = _time.perf_counter()
+_hot = None
+if {hot!r}:
+    _n = len(_compiles)
+    _t = _time.perf_counter()
+    _main({argv!r})
+    _hot = _time.perf_counter() - _t
+    _hot_compiles = len(_compiles) - _n
+    del _compiles[_n:]
+_report(rc=_rc, import_s=_t1 - _t0, main_s=_t2 - _t1, hot_s=_hot,
+        compiles=len(_compiles), compile_s=sum(_compiles),
+        compiles_over_0_1s=sum(c > 0.1 for c in _compiles),
+        compile_s_over_0_1s=sum(c for c in _compiles if c > 0.1),
+        cache_hits=len(_hits), cache_read_s=sum(_hits))
+"""
+
+
+def commands(quick: bool) -> dict:
+    """name → argv (without ``--out``) of each measured command."""
+    n_sweep = (10, 100) if quick else (1000, 100)
+    n_mc = 2000 if quick else 100_000
+    opt = ["--generations", "5", "--pop", "16"] if quick else []
+    rep = ["--generations", "5", "--pop", "16", "--seeds", "2"] if quick else []
+    return {
+        "simulate": ["simulate", "--fn", "1", "1.2", "--xi", "0.2", "--seeds", "8"],
+        f"sweep {n_sweep[0] * n_sweep[1]:,} designs": [
+            "sweep", "--fn", f"0.5:4:{n_sweep[0]}", "--xi", f"0.1:0.9:{n_sweep[1]}",
+            "--seeds", "1", "--no-figures"],
+        "optimize": ["optimize", *opt],
+        "reproduce": ["reproduce", "--quiet", *rep],
+        f"monte carlo: 1 design x {n_mc:,} roads": [
+            "simulate", "--fn", "1", "--xi", "0.2", "--seeds", str(n_mc)],
+        f"grid: {n_mc:,} designs x 1 road": [
+            "simulate", "--fn", f"0.5:4:{n_mc}", "--xi", "0.2", "--seeds", "1"],
+    }
+
+
+def run_command(name: str, argv: list, work: Path, *, hot: bool, timeout: float) -> dict:
+    """Cold, warm and (if ``hot``) hot runs of one command; see the module docstring."""
+    out = str(work / "out")
+    full = [*argv, "--out", out, "--force"]
+    cache = work / f"xla-{abs(hash(name))}"
+    cold_env = {**C.no_cache_env(), "QCM_JAX_CACHE_DIR": "off"}
+    warm_env = {**C.no_cache_env(), "QCM_JAX_CACHE_DIR": str(cache)}
+    row = {"command": "qcm-jax " + " ".join(argv)}
+    row["cold"] = C.run_probe(_PROBE.format(argv=full, hot=False), env=cold_env,
+                              timeout=timeout)
+    C.run_probe(_PROBE.format(argv=full, hot=False), env=warm_env, timeout=timeout)  # fill
+    row["warm"] = C.run_probe(_PROBE.format(argv=full, hot=hot), env=warm_env,
+                              timeout=timeout)
+    c, w = row["cold"], row["warm"]
+    print(f"  {name:<36} cold {c['wall_s']:6.1f} s ({c['compiles']:3d} compilations, "
+          f"{c['compiles_over_0_1s']:2d} > 0.1 s, {c['compile_s']:5.1f} s compiling)   warm "
+          f"{w['wall_s']:6.1f} s ({w['compiles']} compiled, {w['cache_hits']} from cache)"
+          + (f"   hot {w['hot_s']:6.2f} s" if w.get("hot_s") is not None else "")
+          + f"   peak RSS {w['vm_hwm_kib'] / 1024:6.0f} MiB", flush=True)
+    return row
+
+
+def lsim_per_simulation(n: int = 5) -> float:
+    """Best seconds per simulation of ``scipy.signal.lsim`` (FOH) on the paper's scenario."""
+    import jax.numpy as jnp
+    from scipy import signal
+
+    import qcm_jax as q
+    from qcm_jax.simulate import plant
+
+    sc = q.Scenario()
+    h = np.asarray(q.road_samples(sc.road, np.arange(n), sc.speed, sc.dt, dtype=jnp.float64))
+    t = np.arange(h.shape[1]) * sc.dt
+    k_s, b_s = q.stiffness_damping(250.0, 1.0, 0.2)
+    A, B, Cm, D = plant(sc.vehicle, np.array(k_s), np.array(b_s), xp=np)
+    times = []
+    for road in h:
+        t0 = time.perf_counter()
+        signal.lsim((A, B, Cm, D), road, t)
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="small sizes (a smoke test)")
+    p.add_argument("--only", nargs="*", help="run only the commands whose name starts so")
+    p.add_argument("--out", default=str(C.RESULTS_DIR / "fixed_costs.json"))
+    p.add_argument("--timeout", type=float, default=900.0, help="per run, s")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> dict:
+    args = parse_args(argv)
+    info = C.machine_info()
+    result = {"benchmark": "fixed_costs", "quick": args.quick, "machine": info,
+              "load_average_start": C.load_average(), "commands": {}}
+    with tempfile.TemporaryDirectory(prefix="qcm-fixed-") as tmp:
+        for name, argv_ in commands(args.quick).items():
+            if args.only and not any(name.startswith(o) for o in args.only):
+                continue
+            work = Path(tmp) / str(len(result["commands"]))
+            work.mkdir()
+            hot = not name.startswith(("optimize", "reproduce"))
+            result["commands"][name] = run_command(name, argv_, work, hot=hot,
+                                                   timeout=args.timeout)
+    lsim = lsim_per_simulation(3 if args.quick else 5)
+    result["lsim_s_per_simulation"] = lsim
+    cmds = result["commands"]
+    for name, row in cmds.items():
+        if name.startswith("sweep"):
+            sims = int(name.split()[1].replace(",", ""))
+            row["x_lsim_warm"] = lsim * sims / row["warm"]["wall_s"]
+            row["x_lsim_hot"] = lsim * sims / row["warm"]["hot_s"]
+            print(f"  {name}: {row['x_lsim_warm']:,.0f}x lsim per simulation from a fresh "
+                  f"process with warm caches, {row['x_lsim_hot']:,.0f}x hot "
+                  f"(lsim {lsim * 1e3:.1f} ms per simulation, this run)")
+    mc = [r for n, r in cmds.items() if n.startswith("monte carlo")]
+    grid = [r for n, r in cmds.items() if n.startswith("grid")]
+    if mc and grid:
+        ratio = mc[0]["warm"]["wall_s"] / grid[0]["warm"]["wall_s"]
+        result["monte_carlo_over_grid_warm"] = ratio
+        if mc[0]["warm"].get("hot_s") and grid[0]["warm"].get("hot_s"):
+            result["monte_carlo_over_grid_hot"] = mc[0]["warm"]["hot_s"] / grid[0]["warm"]["hot_s"]
+        print(f"  monte carlo / grid: {ratio:.2f}x wall (warm), peak RSS "
+              f"{mc[0]['warm']['vm_hwm_kib'] / 1024:.0f} vs "
+              f"{grid[0]['warm']['vm_hwm_kib'] / 1024:.0f} MiB")
+    result["load_average_end"] = C.load_average()
+    C.write_json(args.out, result)
+    return result
+
+
+if __name__ == "__main__":
+    main()
