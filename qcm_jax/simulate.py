@@ -87,6 +87,9 @@ MAX_BATCH_PER_DEVICE = {"scan": 4096, "native": 32768}
 # Road samples one chunk may hold (2²⁴ float32 = 64 MiB): caps the chunk of a Monte Carlo run,
 # where every lane has a road of its own.
 MAX_ROAD_SAMPLES = 1 << 24
+# Fewest lanes a chunk holds (1,024 simulations are ~2 ms of the native kernel): small batches
+# share one compiled shape instead of compiling their own.
+MIN_LANES = 1024
 # Per-executable XLA options of the kernel (not global flags: nothing else in the process
 # changes). 512-bit vectors on AVX-512 CPUs: +15-18 % simulations/s on the paper's workload and
 # bit-identical results (measured, benchmarks/README.md); ignored on other backends.
@@ -701,26 +704,25 @@ class _Plan(NamedTuple):
 
 def _plan(n_roads: int, n_designs: int, max_batch: int, per_device: int, n_samples: int
           ) -> _Plan:
-    """The chunking of a road-major grid: few chunks, little padding, bounded road memory.
+    """The chunking of a road-major grid: few chunks, few shapes, bounded road memory.
 
     A chunk of L consecutive lanes drives at most ⌊(L − 1)/n_designs⌋ + 2 roads. Chunks hold
-    at most ``max_batch`` lanes and :data:`MAX_ROAD_SAMPLES` road samples; a grid that fits in
-    one chunk is rounded up to one of 16 sizes per octave (≤ 12.5 % padding) so that batches
-    of nearby sizes share one compilation; a bigger one is cut into equal chunks.
+    at most ``max_batch`` lanes and :data:`MAX_ROAD_SAMPLES` road samples. Every chunk shape
+    is one compilation, so the shapes come from a short list shared by every call: lanes are
+    one of 4 sizes per octave from :data:`MIN_LANES` up (≤ 25 % padding, a few ms of work on
+    a small batch), a grid too big for one chunk is cut into equal chunks; the road rows are a
+    power of two from 8 up (a padded row is one more road synthesized, ~0.2 ms).
     """
     total = n_roads * n_designs
     cap = max(per_device, max_batch // per_device * per_device)
     row_cap = max(2, MAX_ROAD_SAMPLES // max(1, n_samples))
     if n_designs < cap:  # lanes span several roads: keep the chunk's roads within the cap
         cap = max(per_device, min(cap, (row_cap - 1) * n_designs) // per_device * per_device)
-    if total <= cap:
-        lanes = min(_round_up(total, max(per_device, _next_pow2(total) // 16)), cap)
-        lanes = _round_up(lanes, per_device)
-    else:
-        chunks = -(-total // cap)
-        lanes = _round_up(-(-total // chunks), per_device)
+    chunks = -(-total // cap)
+    lanes = max(-(-total // chunks), min(MIN_LANES, cap))
+    lanes = min(_round_up(_round_up(lanes, max(1, _next_pow2(lanes) // 4)), per_device), cap)
     rows = min(n_roads, (lanes - 1) // n_designs + 2)
-    rows = max(rows, min(_round_up(rows, max(1, _next_pow2(rows) // 16)), n_roads, row_cap))
+    rows = max(rows, min(max(8, _next_pow2(rows)), row_cap))
     return _Plan(lanes, rows, -(-total // lanes))
 
 

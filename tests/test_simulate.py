@@ -6,11 +6,13 @@ import jax.numpy as jnp
 from qcm_jax import road as road_lib
 from qcm_jax.simulate import (
     MAX_ROAD_SAMPLES,
+    MIN_LANES,
     STATUS_NONFINITE,
     STATUS_OK,
     Scenario,
     _plan,
     _coef_program,
+    _next_pow2,
     _stats_program,
     batch_metrics,
     n_inputs,
@@ -276,8 +278,12 @@ def test_chunks_are_whole_lanes_with_little_padding(n_roads, n_designs, per_devi
     # A chunk's roads fit its table, and the table fits the road memory cap.
     assert plan.rows >= min(n_roads, (plan.lanes - 1) // n_designs + 2)
     assert plan.rows * n_samples <= max(2 * n_samples, MAX_ROAD_SAMPLES)
-    # Padding: whole vectors, plus at most 1/16 of an octave on a single chunk, or a few
-    # percent when the grid needs several chunks.
+    # Padding: whole vectors, the MIN_LANES floor, then at most a quarter octave.
     least = -(-total // per_device) * per_device
     padded = plan.chunks * plan.lanes
-    assert padded <= (1.125 * least if plan.chunks == 1 else 1.03 * least + per_device)
+    floor = min(MIN_LANES, max_batch)
+    assert padded <= max(floor, 1.25 * least + plan.chunks * per_device)
+    # Few shapes: lanes are one of 4 per octave (or the cap), rows a power of two (or the cap).
+    step = max(1, _next_pow2(plan.lanes) // 4)
+    road_capped = (plan.rows + 1) * n_samples > MAX_ROAD_SAMPLES
+    assert plan.lanes % step == 0 or plan.lanes == max_batch or road_capped
