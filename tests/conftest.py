@@ -7,8 +7,12 @@ do not run: the ``x64`` fixture runs a test in both settings (tests/test_float32
 """
 
 import os
+import tempfile
 
 os.environ.setdefault("XLA_FLAGS", "")
+# The suite's own compilation cache (shared by its in-process and subprocess CLI runs), not
+# the user's ~/.cache/qcm_jax/xla.
+os.environ.setdefault("QCM_JAX_CACHE_DIR", tempfile.mkdtemp(prefix="qcm-jax-test-xla-"))
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)

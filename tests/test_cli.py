@@ -119,8 +119,7 @@ BAD = [
     ["road", "--road-k", "x"],
     ["config", "--dt", "-1"],
     ["nonsense"],
-    [],
-]
+]  # a bare `qcm-jax` prints the usage with every command: tests/test_cli_errors.py
 
 
 @pytest.mark.parametrize("argv", BAD, ids=lambda a: " ".join(a) or "empty")

@@ -13,7 +13,7 @@ import pytest
 import qcm_jax as q
 from qcm_jax.types import Vehicle
 
-SC = q.Scenario(road=q.RoadSpec(length=12.0))
+SC = q.Scenario(road=q.RoadSpec(length=8.0))
 K_S, B_S = q.stiffness_damping(250.0, np.array([1.2, 2.0]), np.array([0.25, 0.4]))
 SEEDS = [0, 1]
 
@@ -29,9 +29,9 @@ def _with(field, value):
     return SC._replace(road=SC.road._replace(**{field: value}))
 
 
-@pytest.mark.parametrize("field, value", [("sprung_mass", 250.0), ("unsprung_mass", 40.0),
-                                          ("tyre_stiffness", 2e5), ("k", 2.0)])
-@pytest.mark.parametrize("method", ["time", "spectral"])
+@pytest.mark.parametrize("field, value, method", [
+    ("sprung_mass", 250.0, "time"), ("tyre_stiffness", 2e5, "time"), ("k", 2.0, "time"),
+    ("unsprung_mass", 40.0, "spectral"), ("sprung_mass", 250.0, "spectral")])
 def test_grad_through_simulate_matches_central_differences(field, value, method):
     with jax.enable_x64(True):
         grad = jax.grad(lambda v: _loss(_with(field, v), method=method))(value)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -291,6 +292,10 @@ def _compilation_cache() -> None:
         Path(where).mkdir(parents=True, exist_ok=True)
     except OSError:
         return  # an unwritable home is no reason to fail; run without the cache
+    # A cache entry that cannot be written (another process evicting the same folder at the
+    # same moment) costs a recompilation next time, nothing more: not a line on stderr.
+    warnings.filterwarnings("ignore", message="Error writing persistent compilation cache")
+    warnings.filterwarnings("ignore", message="Error reading persistent compilation cache")
     jax.config.update("jax_compilation_cache_dir", where)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
