@@ -415,14 +415,13 @@ def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unrol
     """
     dtype = roads.dtype
     n_settle, n_valid = sizes[0], sizes[1]
-    u_t = roads.T  # (T, n_roads): step t gathers each lane's sample from row t
-    xi0 = [-b * u_t[0][road_of] for b in coef.b1]
+    u_t = jnp.take(roads, road_of, axis=0).T  # (T, n_lanes): each lane's own sequence
+    xi0 = [-b * u_t[0] for b in coef.b1]
     threshold = -f_static
 
     def step(carry, inp):
         xi, sums, fmax, lift = carry
-        row, t = inp
-        u = row[road_of]
+        u, t = inp
         on = (t >= n_settle) & (t < n_valid)
         acc, fdyn, travel = _outputs(coef, xi, u)
         sums = tuple(jnp.where(on, s + y * y, s) for s, y in zip(sums, (acc, fdyn, travel)))
