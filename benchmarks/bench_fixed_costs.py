@@ -8,7 +8,8 @@ persistent-cache hits are counted apart):
 * **cold**: no compilation cache at all (``QCM_JAX_CACHE_DIR=off``, JAX's variables removed);
   the native kernel's build cache is kept (it is built once per machine, ~3 s);
 * **warm**: a fresh process with a persistent compilation cache that an earlier run of the
-  same command filled (what every run after the first sees);
+  same command filled (what every run after the first sees); JAX reports a program read from
+  the cache as a compilation too, so the programs really compiled are the difference;
 * **hot**: the same command a second time *in the same process* (nothing left to compile or
   import): what the simulations, road synthesis and file writing themselves cost.
 
@@ -104,7 +105,8 @@ def run_command(name: str, argv: list, work: Path, *, hot: bool, timeout: float)
     c, w = row["cold"], row["warm"]
     print(f"  {name:<36} cold {c['wall_s']:6.1f} s ({c['compiles']:3d} compilations, "
           f"{c['compiles_over_0_1s']:2d} > 0.1 s, {c['compile_s']:5.1f} s compiling)   warm "
-          f"{w['wall_s']:6.1f} s ({w['compiles']} compiled, {w['cache_hits']} from cache)"
+          f"{w['wall_s']:6.1f} s ({w['compiles'] - w['cache_hits']} compiled, "
+          f"{w['cache_hits']} from cache, {w['compile_s'] - w['cache_read_s']:.1f} s)"
           + (f"   hot {w['hot_s']:6.2f} s" if w.get("hot_s") is not None else "")
           + f"   peak RSS {w['vm_hwm_kib'] / 1024:6.0f} MiB", flush=True)
     return row

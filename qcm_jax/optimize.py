@@ -113,12 +113,14 @@ def problem_roads(problem: DesignProblem, seeds) -> jax.Array:
 def make_objective(problem: DesignProblem, *, differentiable: bool = True):
     """``(objective, constraints)`` for NSGA-II; each maps ``(x (pop, 2), roads)`` to arrays.
 
-    ``differentiable=True`` (the gradient polish): the simulator is traced into the caller's
-    program, so JAX differentiates it. ``differentiable=False`` (NSGA-II): the time-domain
-    simulations are a host callback into :func:`~qcm_jax.simulate.simulate`'s own compiled
-    programs, shared with every sweep and evaluation of the process (and its compilation
-    cache), so NSGA-II's generation program compiles only the algorithm. Both give the same
-    numbers bit for bit. Cached per problem, so repeated runs reuse the compiled NSGA-II step.
+    ``differentiable=True`` (NSGA-II, the gradient polish): the simulator is traced into the
+    caller's program, so JAX differentiates it and the program is cached on disk.
+    ``differentiable=False``: the time-domain simulations are a host callback into
+    :func:`~qcm_jax.simulate.simulate`'s own compiled programs, so the caller's program
+    compiles no simulator (measured: it saves ~2 s of a cold ``reproduce`` and costs ~6 s of
+    every warm one, since JAX cannot cache a program with a host callback; the polish's line
+    search uses it). Both give the same numbers bit for bit (tested). Cached per problem, so
+    repeated runs reuse the compiled NSGA-II step.
     """
     sc = problem.scenario
     dtype = check_dtype(problem.dtype)
@@ -187,7 +189,7 @@ def optimize(problem: DesignProblem, seeds, *, pop_size: int = 100, n_generation
     seeds = np.atleast_1d(np.asarray(seeds))
     if len(seeds) != problem.n_seeds:
         raise ValueError(f"seeds: {len(seeds)} given, the problem is set for {problem.n_seeds}")
-    objective, constraints = make_objective(problem, differentiable=False)
+    objective, constraints = make_objective(problem)
     lower = [problem.fn_bounds[0], problem.xi_bounds[0]]
     upper = [problem.fn_bounds[1], problem.xi_bounds[1]]
     return nsga2.minimize(
