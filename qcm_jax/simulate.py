@@ -87,9 +87,11 @@ MAX_BATCH_PER_DEVICE = {"scan": 4096, "native": 32768}
 # Road samples one chunk may hold (2²⁴ float32 = 64 MiB): caps the chunk of a Monte Carlo run,
 # where every lane has a road of its own.
 MAX_ROAD_SAMPLES = 1 << 24
-# Fewest lanes a chunk holds (1,024 simulations are ~2 ms of the native kernel): small batches
+# Fewest lanes a chunk holds (256 simulations are ~0.6 ms of the native kernel): small batches
 # share one compiled shape instead of compiling their own.
-MIN_LANES = 1024
+MIN_LANES = 256
+# Designs whose coefficients (K ≈ 40 numbers each) are computed once for all chunks of a run.
+MAX_SHARED_DESIGNS = 1 << 18
 # Per-executable XLA options of the kernel (not global flags: nothing else in the process
 # changes). 512-bit vectors on AVX-512 CPUs: +15-18 % simulations/s on the paper's workload and
 # bit-identical results (measured, benchmarks/README.md); ignored on other backends.
@@ -356,9 +358,18 @@ def _blocked_pack(vehicle, k_s, b_s, dt, *, hold, comfort, dtype) -> np.ndarray:
 
 
 def _blocked_run(vehicle, k_s, b_s, road_of, roads, sizes, dt, *, hold, comfort, dtype,
-                 kernel, unroll, stats=None) -> Metrics:
-    """:func:`lane_metrics` as the two programs above (lanes already whole vectors)."""
-    pack = _blocked_pack(vehicle, k_s, b_s, dt, hold=hold, comfort=comfort, dtype=dtype)
+                 kernel, unroll, stats=None, index=None, pack=None) -> Metrics:
+    """:func:`lane_metrics` as the two programs above (lanes already whole vectors).
+
+    With ``index`` (``(n_lanes,)`` ints), ``vehicle``, ``k_s`` and ``b_s`` describe distinct
+    systems and lane l runs system ``index[l]``: each system's coefficients are computed once
+    however many roads it drives (a design grid over 10 roads: 10× fewer exponentials), and
+    are the same numbers as if computed per lane (a system's coefficients are its own).
+    """
+    if pack is None:
+        pack = _blocked_pack(vehicle, k_s, b_s, dt, hold=hold, comfort=comfort, dtype=dtype)
+    if index is not None:
+        pack = pack[:, index]
     if stats is not None:
         return stats(pack, road_of, roads, sizes)
     return _stats_program(pack, roads, road_of, sizes, comfort=comfort, dtype=dtype,
@@ -400,9 +411,10 @@ def simulate_lanes(scenario: Scenario, k_s, b_s, roads, *, n_settle: int = 0,
     t_buf = step_bucket(roads.shape[1])
     table = np.pad(roads, ((0, 0), (0, t_buf - roads.shape[1])))
     run = _runner(scenario.hold, scenario.comfort, dtype, kernel, 1, None)
-    got = run(_lanes_vehicle(scenario.vehicle, (lanes,), dtype), np.asarray(k_s, dtype)[design],
-              np.asarray(b_s, dtype)[design], (flat // n_designs).astype(np.int32), table,
-              np.array([n_settle, roads.shape[1]], np.int32), np.asarray(scenario.dt, dtype))
+    got = run(_lanes_vehicle(scenario.vehicle, (n_designs,), dtype), np.asarray(k_s, dtype),
+              np.asarray(b_s, dtype), (flat // n_designs).astype(np.int32), table,
+              np.array([n_settle, roads.shape[1]], np.int32), np.asarray(scenario.dt, dtype),
+              index=design)
     return Metrics(*(np.asarray(f)[: n_roads * n_designs].reshape(n_roads, n_designs)
                      for f in got))
 
@@ -707,10 +719,11 @@ def _plan(n_roads: int, n_designs: int, max_batch: int, per_device: int, n_sampl
 
     A chunk of L consecutive lanes drives at most ⌊(L − 1)/n_designs⌋ + 2 roads. Chunks hold
     at most ``max_batch`` lanes and :data:`MAX_ROAD_SAMPLES` road samples. Every chunk shape
-    is one compilation, so the shapes come from a short list shared by every call: lanes are
-    one of 4 sizes per octave from :data:`MIN_LANES` up (≤ 25 % padding, a few ms of work on
-    a small batch), a grid too big for one chunk is cut into equal chunks; the road rows are a
-    power of two from 8 up (a padded row is one more road synthesized, ~0.2 ms).
+    is one compilation, so the shapes come from a short list shared by every call: a grid that
+    fits in one chunk takes one of 4 sizes per octave from :data:`MIN_LANES` up (≤ 25 %
+    padding, a few ms of work on a small batch); a bigger one is cut into equal chunks (a
+    vector of padding each, one shape per grid size: their work dwarfs a compilation); the
+    road rows are a power of two from 4 up (a padded row is one more road synthesized, ~0.2 ms).
     """
     total = n_roads * n_designs
     cap = max(per_device, max_batch // per_device * per_device)
@@ -718,10 +731,13 @@ def _plan(n_roads: int, n_designs: int, max_batch: int, per_device: int, n_sampl
     if n_designs < cap:  # lanes span several roads: keep the chunk's roads within the cap
         cap = max(per_device, min(cap, (row_cap - 1) * n_designs) // per_device * per_device)
     chunks = -(-total // cap)
-    lanes = max(-(-total // chunks), min(MIN_LANES, cap))
-    lanes = min(_round_up(_round_up(lanes, max(1, _next_pow2(lanes) // 4)), per_device), cap)
+    if chunks == 1:
+        lanes = max(total, min(MIN_LANES, cap))
+        lanes = min(_round_up(_round_up(lanes, max(1, _next_pow2(lanes) // 8)), per_device), cap)
+    else:  # equal chunks, whole vectors: at most a vector per chunk of padding
+        lanes = _round_up(-(-total // chunks), per_device)
     rows = min(n_roads, (lanes - 1) // n_designs + 2)
-    rows = max(rows, min(max(8, _next_pow2(rows)), row_cap))
+    rows = max(rows, min(max(4, _next_pow2(rows)), row_cap))
     return _Plan(lanes, rows, -(-total // lanes))
 
 
@@ -740,11 +756,15 @@ def _chunked(run, scenario: Scenario, k_s, b_s, seeds, dtype, max_batch: int, on
     per_device = LANES * (1 if mesh is None else mesh.size)
     plan = _plan(n_roads, n_designs, max_batch, per_device, t_buf)
     sizes = np.array([n_settle, t_in], np.int32)
-    vehicle = _lanes_vehicle(scenario.vehicle, (plan.lanes,), dtype)
     dt = np.asarray(scenario.dt, dtype)
     total = n_roads * n_designs
     out = [np.empty(total, dtype) for _ in range(5)] + [np.empty(total, np.int32)]
     table_key, table = None, None
+    pack_all = None
+    if plan.chunks > 1 and n_designs <= MAX_SHARED_DESIGNS:  # every chunk's designs, once
+        pack_all = _blocked_pack(_lanes_vehicle(scenario.vehicle, (n_designs,), dtype), k_s,
+                                 b_s, dt, hold=scenario.hold, comfort=scenario.comfort,
+                                 dtype=dtype)
     for c in range(plan.chunks):
         i0 = c * plan.lanes
         n_real = min(plan.lanes, total - i0)
@@ -755,7 +775,12 @@ def _chunked(run, scenario: Scenario, k_s, b_s, seeds, dtype, max_batch: int, on
             rows = _pad(seeds[r0 : r0 + plan.rows], plan.rows)
             table_key, table = r0, _road_buffer(scenario, rows, dtype, t_buf)
         road_of = (road - r0).astype(np.int32)
-        got = run(vehicle, k_s[design], b_s[design], road_of, table, sizes, dt)
+        if pack_all is None:  # each design's exponential once, however many roads
+            uniq, index = np.unique(design, return_inverse=True)
+            vehicle = _lanes_vehicle(scenario.vehicle, (len(uniq),), dtype)
+            got = run(vehicle, k_s[uniq], b_s[uniq], road_of, table, sizes, dt, index=index)
+        else:
+            got = run(None, None, None, road_of, table, sizes, dt, pack=pack_all[:, design])
         for o, f in zip(out, got):
             o[i0 : i0 + n_real] = distributed.to_host(f)[:n_real]
         if on_chunk is not None:
