@@ -103,9 +103,11 @@ def run_command(name: str, argv: list, work: Path, *, hot: bool, timeout: float)
     row["warm"] = C.run_probe(_PROBE.format(argv=full, hot=hot), env=warm_env,
                               timeout=timeout)
     c, w = row["cold"], row["warm"]
+    # The warm process runs the command twice when ``hot``: its first run is the warm figure.
+    w["first_run_s"] = w["wall_s"] - (w["hot_s"] or 0.0)
     print(f"  {name:<36} cold {c['wall_s']:6.1f} s ({c['compiles']:3d} compilations, "
           f"{c['compiles_over_0_1s']:2d} > 0.1 s, {c['compile_s']:5.1f} s compiling)   warm "
-          f"{w['wall_s']:6.1f} s ({w['compiles'] - w['cache_hits']} compiled, "
+          f"{w['first_run_s']:6.1f} s ({w['compiles'] - w['cache_hits']} compiled, "
           f"{w['cache_hits']} from cache, {w['compile_s'] - w['cache_read_s']:.1f} s)"
           + (f"   hot {w['hot_s']:6.2f} s" if w.get("hot_s") is not None else "")
           + f"   peak RSS {w['vm_hwm_kib'] / 1024:6.0f} MiB", flush=True)
@@ -162,7 +164,7 @@ def main(argv=None) -> dict:
     for name, row in cmds.items():
         if name.startswith("sweep"):
             sims = int(name.split()[1].replace(",", ""))
-            row["x_lsim_warm"] = lsim * sims / row["warm"]["wall_s"]
+            row["x_lsim_warm"] = lsim * sims / row["warm"]["first_run_s"]
             row["x_lsim_hot"] = lsim * sims / row["warm"]["hot_s"]
             print(f"  {name}: {row['x_lsim_warm']:,.0f}x lsim per simulation from a fresh "
                   f"process with warm caches, {row['x_lsim_hot']:,.0f}x hot "
@@ -170,7 +172,7 @@ def main(argv=None) -> dict:
     mc = [r for n, r in cmds.items() if n.startswith("monte carlo")]
     grid = [r for n, r in cmds.items() if n.startswith("grid")]
     if mc and grid:
-        ratio = mc[0]["warm"]["wall_s"] / grid[0]["warm"]["wall_s"]
+        ratio = mc[0]["warm"]["first_run_s"] / grid[0]["warm"]["first_run_s"]
         result["monte_carlo_over_grid_warm"] = ratio
         if mc[0]["warm"].get("hot_s") and grid[0]["warm"].get("hot_s"):
             result["monte_carlo_over_grid_hot"] = mc[0]["warm"]["hot_s"] / grid[0]["warm"]["hot_s"]

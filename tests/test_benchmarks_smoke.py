@@ -112,6 +112,7 @@ def test_foh_matrices_match_scipy_cont2discrete():
     np.testing.assert_allclose((ad[0] @ b1[0] + b0[0])[:, None], bd_ref, rtol=1e-9, atol=1e-14)
 
 
+@pytest.mark.slow  # > 15 s; covered in CI by the cheaper tests beside it
 def test_bench_simulate_quick(tmp_path):
     bench = _load("bench_simulate")
     out = tmp_path / "simulate.json"
@@ -139,6 +140,7 @@ def test_bench_simulate_quick(tmp_path):
     assert res["scenario"]["steps"] == 834
 
 
+@pytest.mark.slow  # > 15 s; covered in CI by the cheaper tests beside it
 def test_bench_scaling_quick(tmp_path):
     bench = _load("bench_scaling")
     res = bench.main(["--quick", "--out-dir", str(tmp_path)])

@@ -74,6 +74,7 @@ def test_optimize_front_uses_the_scenarios_limit(drawn, tmp_path):
     _check_safety_figures(drawn, {"plot_pareto": 1})
 
 
+@pytest.mark.slow  # > 15 s; covered in CI by the cheaper tests beside it
 def test_reproduce_figures_use_the_scenarios_limit(drawn, tmp_path):
     argv = ["reproduce", *HEAVY, "--pop", "8", "--generations", "1", "--seeds", "1",
             "--grid-fn", "0", "--out", str(tmp_path / "r")]

@@ -110,6 +110,7 @@ def test_native_reports_divergence_per_simulation():
 
 
 @needs_native
+@pytest.mark.slow  # > 15 s; covered in CI by the cheaper tests beside it
 def test_native_derivatives_equal_the_scan_kernel():
     # The native kernel takes its derivatives from the scan kernel: forward and reverse mode
     # must give the scan kernel's numbers, and both must match central differences in float64.

@@ -15,6 +15,7 @@ from qcm_jax.simulate import Scenario
 from qcm_jax.study import optimize_study
 
 
+@pytest.mark.slow  # > 15 s; covered in CI by the cheaper tests beside it
 def test_gradient_matches_finite_differences():
     short = Scenario(road=RoadSpec(length=60.0))
     problem = DesignProblem(scenario=short, dtype="float64", n_seeds=2)
