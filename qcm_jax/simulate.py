@@ -634,7 +634,8 @@ def _simulate_traced(scenario, k_s, b_s, seeds, *, method, dtype, kernel, unroll
 
         freqs, amps = harmonic_frequencies_hz(scenario, xp=jnp)
         acc, fdyn, travel = spectral_rms(k_s, b_s, jnp.asarray(freqs, dtype),
-                                         jnp.asarray(amps, dtype), vehicle=scenario.vehicle,
+                                         jnp.asarray(amps, dtype),
+                                         vehicle=_lanes_vehicle(scenario.vehicle, (), dtype),
                                          weighted=scenario.comfort == "weighted")
         shape = (len(seeds), n_designs)
         finite = jnp.isfinite(acc) & jnp.isfinite(fdyn) & jnp.isfinite(travel)

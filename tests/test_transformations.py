@@ -54,6 +54,21 @@ def test_grad_wrt_design_and_jvp_agree():
     np.testing.assert_allclose(float(t), float(jnp.sum(g)), rtol=1e-10)
 
 
+def test_vmap_over_vehicle_spectral_equals_one_call_per_value():
+    masses = np.array([220.0, 310.0])
+
+    def metrics(m):
+        sc = SC._replace(vehicle=SC.vehicle._replace(sprung_mass=m))
+        return q.simulate(sc, K_S, B_S, SEEDS, method="spectral")
+
+    batched = jax.vmap(metrics)(masses)
+    for i, m in enumerate(masses):
+        one = metrics(float(m))
+        np.testing.assert_allclose(np.asarray(batched.acc_rms)[i], one.acc_rms, rtol=1e-6)
+        np.testing.assert_allclose(np.asarray(batched.fdyn_rms)[i], one.fdyn_rms, rtol=1e-6)
+
+
+@pytest.mark.slow  # ~35 s (compiling the vmapped time-domain program); the spectral one above
 def test_vmap_over_vehicle_equals_one_call_per_value():
     # Equal to rounding (under vmap XLA fuses the batched arithmetic its own way, so the last
     # bit may differ; inside a plain jit the numbers are identical, tested below).
