@@ -92,9 +92,10 @@ MAX_ROAD_SAMPLES = 1 << 24
 MIN_LANES = 256
 # Designs whose coefficients (K ≈ 40 numbers each) are computed once for all chunks of a run.
 MAX_SHARED_DESIGNS = 1 << 18
-# Per-executable XLA options of the kernel (not global flags: nothing else in the process
-# changes). 512-bit vectors on AVX-512 CPUs: +15-18 % simulations/s on the paper's workload and
-# bit-identical results (measured, benchmarks/README.md); ignored on other backends.
+# Per-executable XLA options of the driver's programs: none. The 512-bit-vector option of the
+# 12-12 code (+15-18 % for the lax.scan kernel on AVX-512) is gone: a user's jit of
+# lane_metrics cannot carry it, and simulate must compute what that jit computes, bit for bit
+# (tests/test_transformations.py); on CPU the time loop is the native kernel anyway.
 KERNEL_COMPILER_OPTIONS = {}
 
 
