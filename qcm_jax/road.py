@@ -9,7 +9,12 @@ and independent phases φ_i uniform on [0, 2π). The sum is written from i = 0, 
 divides by zero (n_0 = 0); we start at i = 1, which is also what gives the road zero mean.
 
 The implied one-sided displacement PSD is G_d(n) = A_i²/(2Δn) = 2^(2K−1)·10⁻⁶ (n0/n)² m³, so
-G_d(n0) = 2^(2K−1)·10⁻⁶ m³. ISO 8608's class A has G_d(n0) ≤ 32·10⁻⁶ m³ and every later letter
+G_d(n0) = 2^(2K−1)·10⁻⁶ m³. ISO 8608 writes the general road as G_d(n) = G_d(n0)·(n/n0)^−w with
+a waviness w; eq. 15 is w = 2, and ``RoadSpec.waviness`` takes any w by
+
+    A_i = √Δn · 2^K · 10⁻³ · (n0 / n_i)^(w/2)                           (m)
+
+(the same G_d(n0); at w = 2 the very same arithmetic as eq. 15, bit for bit). ISO 8608's class A has G_d(n0) ≤ 32·10⁻⁶ m³ and every later letter
 is 4× rougher, so K = 3 is the A/B boundary and a class's geometric mean is K = 2.5 + index.
 The paper calls K = 2 "A–B", yet its numbers come from eq. 15 with K = 2 (G_d(n0) = 8·10⁻⁶, the
 middle of class A). We keep both: ``k`` reproduces the paper, ``iso_class`` uses the standard.
@@ -21,6 +26,9 @@ whole number of samples, M = round(L / (v·dt)), i.e. the road actually used has
 L' = M·v·dt (|L' − L| ≤ v·dt/2: 1.5 cm for the paper's case) and Δn = 1/L'. The time series has
 M + 1 samples t_k = k·dt, k = 0 … M, covering the road from x = 0 to x = L' (the paper's
 ``t = 0:dt:L/v``; 8,334 samples for L = 250 m, v = 30 m/s, dt = 1 ms).
+
+A measured road (``RoadSpec.profile``, :mod:`qcm_jax.profiles`) replaces the synthesis: its
+grid and samples come from the profile, the same for every seed.
 """
 
 from __future__ import annotations
@@ -32,6 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from qcm_jax import profiles
 from qcm_jax.types import ISO_CLASSES, RoadSpec
 
 __all__ = [
@@ -97,7 +106,12 @@ def harmonic_count(spec: RoadSpec) -> int:
 
 
 def road_grid(spec: RoadSpec, speed: float, dt: float) -> tuple[int, float]:
-    """(M, L'): samples per road period at this speed and the road length actually used (m)."""
+    """(M, L'): samples per road period at this speed and the road length actually used (m).
+
+    For a measured road: its last sample index and the length driven
+    (:func:`qcm_jax.profiles.profile_grid`)."""
+    if spec.profile is not None:
+        return profiles.profile_grid(spec.profile, speed, dt)
     samples = max(int(round(spec.length / (speed * dt))), 1)
     return samples, samples * speed * dt
 
@@ -121,13 +135,20 @@ def road_phases(key: jax.Array, seeds, n_harmonics: int) -> jax.Array:
 def harmonic_amplitudes(spec: RoadSpec, road_length: float, *, xp=np):
     """A_i of eq. 15 for i = 1 … N on a road of length ``road_length`` (m). ``(N,)``.
 
-    numpy float64 by default; ``xp=jnp`` where K or n0 are traced (the roughness is data, it
-    fixes no shape), in the default float dtype.
+    With waviness w ≠ 2 the ISO 8608 amplitudes √Δn·2^K·10⁻³·(n0/n_i)^(w/2) (same G_d(n0)).
+    numpy float64 by default; ``xp=jnp`` where K, n0 or w are traced (the roughness is data,
+    it fixes no shape), in the default float dtype.
     """
+    if spec.profile is not None:
+        raise ValueError(f"road = {spec.profile.source}: a measured road has no eq. 15 "
+                         "harmonics (the spectral method needs a synthetic road)")
     n_harm = harmonic_count(spec)
     dn = 1.0 / road_length
     n_i = np.arange(1, n_harm + 1, dtype=np.float64) * dn
-    return math.sqrt(dn) * 2.0 ** road_k(spec) * 1e-3 * spec.n0 / xp.asarray(n_i)
+    w = spec.waviness
+    if isinstance(w, (int, float)) and float(w) == 2.0:  # eq. 15, its own arithmetic
+        return math.sqrt(dn) * 2.0 ** road_k(spec) * 1e-3 * spec.n0 / xp.asarray(n_i)
+    return math.sqrt(dn) * 2.0 ** road_k(spec) * 1e-3 * (spec.n0 / xp.asarray(n_i)) ** (0.5 * w)
 
 
 def synthesize(amplitudes: jax.Array, phases: jax.Array, n_samples: int) -> jax.Array:
@@ -184,9 +205,16 @@ def road_samples(
 
     Returns:
         ``(n_seeds, M + 1)`` heights h in m; the last sample closes the period (equals the first).
+        With ``spec.profile`` set, the measured road (:func:`qcm_jax.profiles.profile_samples`)
+        in every row, whatever the seed.
     """
+    if spec.profile is not None:
+        row = profiles.profile_samples(spec.profile, speed, dt)
+        n_seeds = np.atleast_1d(np.asarray(seeds)).size
+        return jnp.asarray(np.broadcast_to(row, (n_seeds, row.size)), dtype)
     n_samples, length = road_grid(spec, speed, dt)
-    traced = any(isinstance(x, jax.core.Tracer) for x in (road_k(spec), spec.n0))
+    traced = any(isinstance(x, jax.core.Tracer) for x in (road_k(spec), spec.n0,
+                                                          spec.waviness))
     amps = harmonic_amplitudes(spec, length, xp=jnp if traced else np)
     return road_samples_from(amps, seeds, n_samples, dtype=dtype, key=key)
 
@@ -233,11 +261,20 @@ def periodogram(h, road_length: float):
 
 def validate_road(spec: RoadSpec, speed: float, dt: float) -> None:
     """Raise ``ValueError`` naming the parameter when a road cannot be sampled as asked."""
+    if spec.profile is not None:
+        for name, value in (("speed", speed), ("dt", dt)):
+            if not math.isfinite(float(value)) or float(value) <= 0:
+                raise ValueError(f"{name} = {value:g}: must be a finite number > 0")
+        profiles.check_profile(spec.profile, speed, dt)
+        return
     for name, value in (("length", spec.length), ("n_max", spec.n_max), ("n0", spec.n0),
                         ("speed", speed), ("dt", dt)):
         v = float(value)
         if not math.isfinite(v) or v <= 0:
             raise ValueError(f"{name} = {value:g}: must be a finite number > 0")
+    w = spec.waviness
+    if isinstance(w, (int, float)) and not (math.isfinite(w) and 0 <= w <= 10):
+        raise ValueError(f"waviness = {w:g}: must be a number in [0, 10] (ISO 8608: ~1.5–3.5)")
     if spec.iso_class:
         iso_class_psd(spec.iso_class)
     elif not math.isfinite(float(spec.k)):

@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from qcm_jax import profiles
 from qcm_jax.config import Field, default_scenario, validate_scenario
+from qcm_jax.errors import InputError
 from qcm_jax.road import RoadSpec
 from qcm_jax.simulate import Scenario
 from qcm_jax.vehicle import Vehicle, stiffness_damping
 
-__all__ = ["SCHEMA", "defaults", "build_scenario", "design_grid", "road_seeds", "check"]
+__all__ = ["SCHEMA", "defaults", "build_scenario", "design_grid", "road_seeds", "check",
+           "check_road_file"]
 
 _CHOICES = {
     "method": ("time", "spectral"),
@@ -44,6 +47,12 @@ SCHEMA = {
         "length": Field("float", 250.0, "road length L, m (Table 4)", gt=0),
         "n_max": Field("float", 4.0, "highest spatial frequency, cycles/m (§2.4)", gt=0),
         "n0": Field("float", 0.1, "reference spatial frequency n0, cycles/m (ISO 8608)", gt=0),
+        "waviness": Field("float", 2.0, "ISO 8608 waviness w: G_d(n) = G_d(n0)(n/n0)^-w "
+                          "(eq. 15: 2)", minimum=0, maximum=10),
+        "file": Field("str", "", "measured road: CSV (columns x, h in m) or .crg; replaces "
+                      "the synthetic roads (empty = eq. 15)"),
+        "crg_v": Field("float", 0.0, "lateral offset v of a .crg file's long section, m "
+                       "(0 = reference line)", minimum=-1e6, maximum=1e6),
     },
     "simulation": {
         "speed": Field("float", 30.0, "travel speed v, m/s (Table 4)", gt=0),
@@ -112,6 +121,31 @@ def check(settings: dict) -> dict:
     return validate_scenario(settings, SCHEMA, source="settings")
 
 
+def check_road_file(settings: dict) -> None:
+    """With a measured road (``road.file``) the settings that choose among synthetic roads
+    mean nothing: more than one road seed, an ISO class, a grid of K, the spectral method
+    (which needs eq. 15's harmonics) are refused in one line rather than ignored."""
+    r, s = settings["road"], settings["simulation"]
+    if not r["file"]:
+        if r["crg_v"] != 0.0:
+            raise InputError(f"--crg-v = {r['crg_v']:g}: a lateral offset needs a .crg "
+                             "--road-file")
+        return
+    given = f"--road-file {r['file']}"
+    if s["seeds"] > 1:
+        raise InputError(f"--seeds = {s['seeds']}: {given} is one measured road, the same "
+                         "for every seed; leave --seeds at 1")
+    if r["iso_class"]:
+        raise InputError(f"--iso-class = {r['iso_class']}: {given} replaces the synthetic "
+                         "road; give one or the other")
+    if settings.get("sweep", {}).get("road_k"):
+        raise InputError(f"--road-k: {given} replaces the synthetic roads; a grid of K "
+                         "needs eq. 15 roads")
+    if s["method"] == "spectral":
+        raise InputError(f"--method spectral: needs eq. 15's harmonics; {given} runs with "
+                         "--method time")
+
+
 def build_scenario(settings: dict, *, speed: float | None = None, road_k: float | None = None):
     """The :class:`~qcm_jax.simulate.Scenario` described by ``settings``.
 
@@ -131,7 +165,10 @@ def build_scenario(settings: dict, *, speed: float | None = None, road_k: float 
         length=r["length"],
         n_max=r["n_max"],
         n0=r["n0"],
+        waviness=r["waviness"],
     )
+    if r["file"]:  # a measured road replaces eq. 15 (InputError naming the file)
+        road = profiles.with_profile(road, profiles.read_profile(r["file"], crg_v=r["crg_v"]))
     return Scenario(
         vehicle=vehicle,
         road=road,

@@ -42,7 +42,7 @@ import numpy as np
 from jax import lax
 from jax.sharding import PartitionSpec
 
-from qcm_jax import distributed, limits, native, weighting
+from qcm_jax import distributed, limits, native, profiles, weighting
 from qcm_jax import road as road_lib
 from qcm_jax.discretize import discretize
 from qcm_jax.types import (
@@ -148,6 +148,10 @@ def validate_scenario(scenario: Scenario, k_s=None) -> None:
     """Raise ``ValueError`` naming the parameter for anything that cannot be simulated."""
     validate_vehicle(scenario.vehicle)
     road_lib.validate_road(scenario.road, scenario.speed, scenario.dt)
+    if scenario.road.profile is not None:  # a measured road: one wheel hop at least
+        profiles.check_profile(scenario.road.profile, scenario.speed, scenario.dt,
+                               scenario.vehicle, settle_time=scenario.settle_time
+                               if scenario.transient == "discard" else 0.0)
     if scenario.hold not in HOLDS:
         raise ValueError(f"hold = {scenario.hold!r}: expected one of {', '.join(HOLDS)}")
     if scenario.transient not in TRANSIENTS:
@@ -507,9 +511,11 @@ def drive(scenario: Scenario, roads, *, xp=jnp):
     ``settle_time`` seconds of it as a lead-in (wrapping round as often as needed) and the
     statistics cover exactly one period, samples 0 … M−1. Over a whole period the cross terms of
     the harmonics cancel, which is why this steady state matches the spectral method.
+    A measured road (``scenario.road.profile``) is not periodic: it is driven as it is, and
+    ``discard`` leaves its first ``settle_time`` seconds unmeasured.
     """
     n_settle = settle_steps(scenario)
-    if scenario.transient == "include":
+    if scenario.transient == "include" or scenario.road.profile is not None:
         return roads
     period = roads.shape[-1] - 1
     lead = np.arange(-n_settle, 0) % period
@@ -518,6 +524,8 @@ def drive(scenario: Scenario, roads, *, xp=jnp):
 
 def n_inputs(scenario: Scenario) -> int:
     """Samples each simulation drives, T_in (lead-in included)."""
+    if scenario.road.profile is not None:  # the lead-in is the road's own start
+        return n_steps(scenario)
     return n_steps(scenario) - (scenario.transient == "discard") + settle_steps(scenario)
 
 
@@ -599,6 +607,9 @@ def simulate(
         validate_scenario(scenario, k_s)
         if method not in METHODS:
             raise ValueError(f"method = {method!r}: expected time or spectral")
+        if method == "spectral" and scenario.road.profile is not None:
+            raise ValueError("method = spectral: needs the harmonics of a synthetic road; a "
+                             "measured road runs with method = time")
         if max_batch is not None and int(max_batch) < 1:
             raise ValueError(f"max_batch = {max_batch}: must be ≥ 1")
         if kernel is not None and kernel not in native.KERNELS:

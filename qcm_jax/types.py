@@ -92,6 +92,11 @@ class RoadSpec(NamedTuple):
         length: nominal road length L in m (the road is rounded to whole samples).
         n_max: highest spatial frequency in cycles/m.
         n0: reference spatial frequency in cycles/m (ISO 8608: 0.1).
+        waviness: ISO 8608's w in G_d(n) = G_d(n0)·(n/n0)^−w (the paper's eq. 15: 2). Data,
+            like ``k`` and ``n0`` (may be traced; a new w compiles nothing).
+        profile: a measured road (:class:`qcm_jax.profiles.RoadProfile`, static) that
+            replaces the synthetic one: every seed drives it, and ``length`` is its length
+            (:func:`qcm_jax.profiles.with_profile`). ``None``: eq. 15.
     """
 
     k: float = 2.0
@@ -99,6 +104,8 @@ class RoadSpec(NamedTuple):
     length: float = 250.0
     n_max: float = 4.0
     n0: float = 0.1
+    waviness: float = 2.0
+    profile: object = None
 
 
 class Scenario(NamedTuple):

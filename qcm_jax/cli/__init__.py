@@ -72,7 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(handler=_cmd_simulate)
 
-    p = sub.add_parser("road", help="write or plot eq. 15 road profiles")
+    p = sub.add_parser("road", help="describe (IRI, ISO 8608), write or plot road profiles")
     _add_flags(p, [f for f in _SCENARIO_FLAGS if f[1] in ("road", "simulation")])
     p.add_argument("--speed", dest="opt_speed", metavar="V", help="speed, m/s (30)")
     p.add_argument("--road-k", dest="opt_road_k", nargs="+", metavar="K",
@@ -82,6 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p, out="FILE.csv")
     p.add_argument("--plot", metavar="FILE.png", help="draw the profiles (paper Fig. 5)")
     p.add_argument("--psd", metavar="FILE.png", help="draw periodograms vs ISO 8608 lines")
+    p.add_argument("--json", action="store_true",
+                   help="print the descriptors (IRI, ISO 8608 fit) as one JSON document")
     p.set_defaults(handler=_cmd_road)
 
     p = sub.add_parser("sweep", help="grids of designs × speeds × roads over many road seeds")

@@ -40,6 +40,10 @@ _SCENARIO_FLAGS = [
     ("--length", "road", "length", "scalar", "road length L, m (250)"),
     ("--n-max", "road", "n_max", "scalar", "highest spatial frequency, cycles/m (4)"),
     ("--n0", "road", "n0", "scalar", "reference spatial frequency, cycles/m (0.1)"),
+    ("--waviness", "road", "waviness", "scalar", "ISO 8608 waviness w of the roads (2)"),
+    ("--road-file", "road", "file", "scalar",
+     "measured road instead of eq. 15: CSV with columns x,h (m) or .crg (OpenCRG)"),
+    ("--crg-v", "road", "crg_v", "scalar", "lateral offset of a .crg long section, m (0)"),
     ("--dt", "simulation", "dt", "scalar", "time step, s (0.001)"),
     ("--method", "simulation", "method", "scalar", "time | spectral"),
     ("--hold", "simulation", "hold", "scalar", "foh (as lsim) | zoh"),
@@ -181,6 +185,10 @@ def _settings(args, tables, base: dict | None = None) -> dict:
     # One road description at a time: --road-k given on the command line beats a file's class.
     if "k" in overrides.get("road", {}) and "iso_class" not in overrides.get("road", {}):
         settings["road"]["iso_class"] = ""
+    if settings["road"]["file"] and getattr(args, "command", None) == "reproduce":
+        raise UsageError("--road-file: reproduce runs the paper's synthetic roads; use "
+                         "simulate, sweep or optimize with a measured road")
+    scenario.check_road_file(settings)
     return settings
 
 

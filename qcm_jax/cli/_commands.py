@@ -128,8 +128,8 @@ def _road_ks(settings) -> list[tuple[str, float, str | None]]:
 
 
 def _cmd_road(args) -> int:
-    from qcm_jax import io, limits, scenario as sc
-    from qcm_jax.road import periodogram, psd_at_n0, road_grid, road_samples, validate_road
+    from qcm_jax import descriptors, io, limits, scenario as sc
+    from qcm_jax.road import validate_road
 
     road_flags = [f for f in _SCENARIO_FLAGS if f[1] in ("road", "simulation")]
     road_flags += [("--speed", "simulation", "speed", "scalar", "")]
@@ -140,48 +140,61 @@ def _cmd_road(args) -> int:
         settings["road"]["iso_class"] = ",".join(classes)
     dtype = _enable_x64(settings)
     with input_errors():
-        roads = _road_ks(settings)
+        sc.check_road_file(settings)
+        measured = bool(settings["road"]["file"])
+        roads = None if measured else [(label, k) for label, k, _ in _road_ks(settings)]
         base = sc.build_scenario({**settings, "road": {**settings["road"], "iso_class": ""}})
         n_seeds = settings["simulation"]["seeds"]
         limits.check_seed_range(settings["simulation"]["seed"], n_seeds)
-        limits.check_road_output(base.road, base.speed, base.dt, len(roads) * n_seeds)
+        limits.check_road_output(base.road, base.speed, base.dt,
+                                 (1 if measured else len(roads)) * n_seeds)
         seeds = sc.road_seeds(settings)
         validate_road(base.road, base.speed, base.dt)
     outputs = [p for p in (args.out, args.plot, args.psd) if p]
     for path in outputs:
         _check_out_file(path, args.force)
-    n_samples, length = road_grid(base.road, base.speed, base.dt)
-    t = np.arange(n_samples + 1) * base.dt
-    x = t * base.speed
-    columns = {"t": t, "x": x}
-    profiles, psds = [], []
-    for label, k, _letter in roads:
-        spec = base.road._replace(k=k, iso_class=None)
-        h = np.asarray(road_samples(spec, seeds, base.speed, base.dt, dtype=dtype))
-        for j, seed in enumerate(seeds):
-            name = "h" if len(roads) == 1 and len(seeds) == 1 else f"h_k{k:g}_seed{seed}"
-            columns[name] = h[j]
-        profiles.append((label if len(seeds) == 1 else f"{label}, seed {seeds[0]}", x, h[0]))
-        n, psd = periodogram(h, length)
-        keep = n <= spec.n_max * (1 + 1e-9)
-        psds.append((label, n[keep], psd[keep], float(psd_at_n0(k))))
-    title = (f"eq. 15 roads, L = {length:.6g} m, n = 1/L … {base.road.n_max:g} cycles/m, "
-             f"seed{'s' if len(seeds) > 1 else ''} {seeds[0]}"
-             + (f"…{seeds[-1]}" if len(seeds) > 1 else ""))
-    if args.out:
-        io.write_csv(args.out, columns)
+    sets = descriptors.road_sets(base, seeds, roads, dtype=dtype)
+    x, length = sets[0].x, float(sets[0].x[-1])
+    columns = {"x": x}
+    for rs in sets:
+        for j, seed in enumerate(rs.seeds):
+            one = len(sets) == 1 and len(rs.seeds) == 1
+            columns["h" if one else f"h_k{rs.k:g}_seed{seed}"] = rs.heights[j]
+    if measured:
+        title = f"measured road {sets[0].label}, {length:.6g} m at v = {base.speed:g} m/s"
+    else:
+        title = (f"eq. 15 roads, L = {length:.6g} m, n = 1/L … {base.road.n_max:g} cycles/m, "
+                 f"w = {base.road.waviness:g}, seed{'s' if len(seeds) > 1 else ''} {seeds[0]}"
+                 + (f"…{seeds[-1]}" if len(seeds) > 1 else ""))
+    if args.out:  # x and h: the file --road-file reads back to the same numbers
+        io.write_csv(args.out, columns, float_format="%.17g")
     if args.plot or args.psd:
         from qcm_jax import plots
 
         if args.plot:
+            profiles = [(rs.label if len(rs.seeds) == 1 else f"{rs.label}, seed {rs.seeds[0]}",
+                         rs.x, rs.heights[0]) for rs in sets]
             io.save_figure(plots.plot_roads(profiles, title=title), args.plot)
         if args.psd:
+            psds = [(rs.label, rs.psd_n, rs.psd, rs.model_gd_n0) for rs in sets]
             io.save_figure(plots.plot_road_psd(psds, title=title), args.psd)
-    if not args.quiet and not outputs:
-        for label, _n, _p, gd in psds:
-            h = columns[[c for c in columns if c.startswith("h")][0]]
-            print(f"{label}: G_d(n0) = {gd:.3g} m³, RMS height {np.sqrt(np.mean(h**2)) * 1e3:.3g}"
-                  f" mm over {length:.6g} m")
+    rows = [{"road": rs.label, "k": rs.k, "seed": None if measured else int(seed),
+             **d.as_dict()} for rs in sets for seed, d in zip(rs.seeds, rs.descriptors)]
+    if args.json:
+        print(json.dumps({"roads": rows, "speed": base.speed, "dt": base.dt,
+                          "settings": settings}, allow_nan=False))
+    elif not args.quiet and not outputs:
+        def num(value, scale=1.0):  # None: not computable on so short a road
+            return "n/a" if value is None else f"{value * scale:.3g}"
+
+        for r in rows[:40]:
+            seed = "" if r["seed"] is None else f", seed {r['seed']}"
+            print(f"{r['road']}{seed}: IRI {num(r['iri_m_per_km'])} m/km, ISO 8608 fit "
+                  f"G_d(n0) = {num(r['gd_n0_m3'])} m³, w = {num(r['waviness'])} (class "
+                  f"{r['iso_class'] or 'n/a'}), RMS height {num(r['rms_height_m'], 1e3)} mm "
+                  f"over {r['length_m']:.6g} m")
+        if len(rows) > 40:
+            print(f"# … {len(rows) - 40} more roads (use --json)")
     return 0
 
 
