@@ -62,7 +62,8 @@ def test_road_csv_is_the_road_simulate_drives(tmp_path, capsys):
     data = np.genfromtxt(path, delimiter=",", names=True)
     h = np.asarray(road_samples(RoadSpec(), [7], 20.0, 1e-3))[0]
     np.testing.assert_allclose(data["h"], h, rtol=1e-6, atol=1e-12)
-    np.testing.assert_allclose(data["x"], data["t"] * 20.0)
+    np.testing.assert_allclose(data["x"], np.arange(h.size) * 1e-3 * 20.0)
+    assert data.dtype.names == ("x", "h")  # what --road-file reads back
 
 
 def test_road_plot_and_psd(tmp_path, capsys):

@@ -103,3 +103,69 @@ def test_bad_road(kwargs, speed, dt, match):
 def test_dt_too_coarse_names_the_largest_dt():
     with pytest.raises(ValueError, match=r"dt = 0.005 s.*use dt < 0.00416667"):
         road.validate_road(RoadSpec(), 30.0, 5e-3)
+
+
+# --- ISO 8608 waviness ------------------------------------------------------------------------
+
+
+def test_waviness_two_is_eq15_bit_for_bit():
+    # w = 2 takes eq. 15's own arithmetic (no power), so every result made before the
+    # waviness existed is unchanged.
+    spec = RoadSpec(k=2.5, n0=0.1, waviness=2.0)
+    _, length = road.road_grid(spec, 30.0, 1e-3)
+    dn = 1.0 / length
+    n_i = np.arange(1, road.harmonic_count(spec) + 1, dtype=np.float64) * dn
+    eq15 = np.sqrt(dn) * 2.0**2.5 * 1e-3 * 0.1 / n_i
+    np.testing.assert_array_equal(road.harmonic_amplitudes(spec, length), eq15)
+    np.testing.assert_array_equal(road.road_samples(spec, [3], 30.0, 1e-3),
+                                  road.road_samples(RoadSpec(k=2.5), [3], 30.0, 1e-3))
+
+
+@pytest.mark.parametrize("w", [1.5, 3.0])
+def test_periodogram_follows_the_iso8608_line_of_any_waviness(w):
+    spec = RoadSpec(k=3.0, length=200.0, waviness=w)
+    v, dt = 10.0, 5e-3
+    h = np.asarray(road.road_samples(spec, [0, 1], v, dt, dtype=jnp.float64))[:, :-1]
+    n_samples, length = road.road_grid(spec, v, dt)
+    dx = length / n_samples
+    psd = (2 * np.abs(np.fft.rfft(h, axis=-1)) ** 2 * dx / n_samples).mean(0)
+    n = np.fft.rfftfreq(n_samples, dx)
+    band = (n > 0) & (n <= 4.0)
+    expected = 2.0 ** (2 * 3.0 - 1) * 1e-6 * (n[band] / 0.1) ** -w  # G_d(n0)(n/n0)^-w
+    np.testing.assert_allclose(psd[band], expected, rtol=1e-8)
+
+
+def test_spectral_method_takes_the_waviness():
+    # RMS travel from the transfer function and ISO 8608's PSD: √(Σ |H(jω_i)|² G_d(n_i) Δn).
+    from qcm_jax.simulate import Scenario, simulate
+    from qcm_jax.vehicle import Vehicle, stiffness_damping, transfer_functions
+
+    sc = Scenario(road=RoadSpec(k=3.0, waviness=2.6))
+    k_s, b_s = stiffness_damping(250.0, np.array([1.4]), np.array([0.35]))
+    m = simulate(sc, k_s, b_s, [0], method="spectral", dtype=jnp.float64)
+    _, length = road.road_grid(sc.road, sc.speed, sc.dt)
+    n = np.arange(1, road.harmonic_count(sc.road) + 1) / length
+    gd = 2.0**5 * 1e-6 * (n / 0.1) ** -2.6
+    _, _, h_travel = transfer_functions(Vehicle(), k_s[0], b_s[0], 2j * np.pi * n * sc.speed)
+    expected = np.sqrt(np.sum(np.abs(h_travel) ** 2 * gd / length))
+    assert m.travel_rms[0, 0] == pytest.approx(expected, rel=1e-10)
+
+
+def test_waviness_is_data_traced_and_compiles_nothing_new():
+    def rms(w):
+        h = road.road_samples(RoadSpec(k=2.0, waviness=w), [1], 30.0, 1e-3, dtype=jnp.float64)
+        return jnp.sqrt(jnp.mean(h**2))
+
+    grad = jax.grad(rms)(2.4)
+    step = 1e-5
+    central = (rms(2.4 + step) - rms(2.4 - step)) / (2 * step)
+    assert float(grad) == pytest.approx(float(central), rel=1e-6)
+    road.road_samples(RoadSpec(waviness=2.2), [0], 30.0, 1e-3)
+    before = road._road_samples._cache_size()
+    road.road_samples(RoadSpec(waviness=1.9), [0], 30.0, 1e-3)
+    assert road._road_samples._cache_size() == before
+
+
+def test_bad_waviness_is_named():
+    with pytest.raises(ValueError, match="waviness = 11"):
+        road.validate_road(RoadSpec(waviness=11.0), 30.0, 1e-3)

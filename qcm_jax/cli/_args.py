@@ -338,7 +338,12 @@ def _scenario_text(settings, scenario) -> str:
     from qcm_jax.road import road_k
 
     r = settings["road"]
+    if r["file"]:  # a measured road: its file and length, no seeds
+        return (f"road file {r['file']}, v = {scenario.speed:g} m/s, L = "
+                f"{scenario.road.length:.6g} m, dt = {scenario.dt:g} s")
     road = f"ISO class {r['iso_class']}" if r["iso_class"] else f"K = {road_k(scenario.road):g}"
+    if r["waviness"] != 2.0:
+        road += f", w = {r['waviness']:g}"
     return (f"{road}, v = {scenario.speed:g} m/s, L = {r['length']:g} m, dt = {scenario.dt:g} s"
             f", {settings['simulation']['seeds']} road seed(s)")
 
