@@ -150,7 +150,7 @@ def run_devices(length: float, batches, counts, repeats: int, chunk: int | None 
 
 def plot(res: dict, out_dir: Path) -> list:
     """scaling.png (time vs batch) and scaling_steps.png (time vs steps)."""
-    from qcm_jax.io import save_figure
+    from qcm_jax.files import save_figure
     from qcm_jax.plots import plot_scaling
 
     m = res["machine"]

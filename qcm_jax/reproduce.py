@@ -13,7 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
-from qcm_jax import criteria, io, plots, scenario as sc_lib, selection, study, tables
+from qcm_jax import criteria, metadata, plots, scenario as sc_lib, selection, study, tables
+from qcm_jax.csv_writer import write_csv
+from qcm_jax.files import atomic_write_text, save_figure
+from qcm_jax.serialize import write_json, write_npz
+from qcm_jax.simulate import kernel_name
 from qcm_jax.road import periodogram, psd_at_n0, road_grid, road_k, road_samples
 from qcm_jax.sweep import run_sweep, summarize, summary_columns, to_npz_arrays
 
@@ -35,8 +39,8 @@ def _roads_figure(out: Path, settings, seed: int) -> None:
         keep = n <= spec.n_max * (1 + 1e-9)
         psds.append((f"K = {k}", n[keep], psd[keep], float(psd_at_n0(k))))
     title = f"eq. 15 roads, L = {length:.6g} m, seed {seed}"
-    io.save_figure(plots.plot_roads(profiles, title=title), out / "fig5_roads.png")
-    io.save_figure(plots.plot_road_psd(psds, title=title), out / "fig5_psd.png")
+    save_figure(plots.plot_roads(profiles, title=title), out / "fig5_roads.png")
+    save_figure(plots.plot_road_psd(psds, title=title), out / "fig5_psd.png")
 
 
 def _crossovers(fn, acc_mean):
@@ -55,7 +59,8 @@ def reproduce(settings: dict, out: Path, *, progress=None, command=None) -> dict
     dtype = np.float64 if settings["simulation"]["x64"] else np.float32
     base = sc_lib.build_scenario(settings)
     method = settings["simulation"]["method"]
-    meta = io.run_meta(settings, seeds=seeds.tolist(), command=command)
+    meta = metadata.run_meta(settings, kernel=kernel_name(method), seeds=seeds.tolist(),
+                             command=command)
     meta["command_name"] = "reproduce"
 
     _roads_figure(out, settings, int(seeds[0]))
@@ -64,8 +69,8 @@ def reproduce(settings: dict, out: Path, *, progress=None, command=None) -> dict
     fn = np.linspace(0.0, 10.0, 201)
     sweep = run_sweep(base, fn, PAPER_XI, seeds, method=method, dtype=dtype,
                       on_chunk=progress)
-    io.write_csv(out / "sweep.csv", summary_columns(sweep))
-    io.write_npz(out / "sweep.npz", **to_npz_arrays(sweep))
+    write_csv(out / "sweep.csv", summary_columns(sweep))
+    write_npz(out / "sweep.npz", **to_npz_arrays(sweep))
     stats = {m: summarize(sweep.values[m][0, 0], axis=0) for m in ("acc_rms", "fdyn_rms")}
     title = (f"K = {road_k(base.road):g}, v = {base.speed:g} m/s, L = {base.road.length:g} m, "
              f"{len(seeds)} road seeds")
@@ -76,7 +81,7 @@ def reproduce(settings: dict, out: Path, *, progress=None, command=None) -> dict
                                       hi=stats[name]["p95"].T if band else None,
                                       metric=metric, title=title,
                                       fdyn_limit=criteria.safety_limit(base.vehicle.static_load))
-        io.save_figure(fig, out / f"fig{no}_{metric}_vs_fn.png")
+        save_figure(fig, out / f"fig{no}_{metric}_vs_fn.png")
 
     # Fig. 8 and Table 5 (ours)
     o = settings["optimize"]
@@ -87,9 +92,9 @@ def reproduce(settings: dict, out: Path, *, progress=None, command=None) -> dict
     evals = selection.evaluate_conditions(base, paper["k_s"], paper["b_s"], seeds,
                                           method=method, dtype=dtype)
     cols = selection.paper_comparison_columns(evals)
-    io.write_csv(out / "table5_paper.csv", cols)
+    write_csv(out / "table5_paper.csv", cols)
     md, worst = _paper_table_markdown(cols)
-    io.atomic_write_text(out / "table5_paper.md", md)
+    atomic_write_text(out / "table5_paper.md", md)
 
     summary = {
         "recommended": opt["recommended"],
@@ -100,9 +105,9 @@ def reproduce(settings: dict, out: Path, *, progress=None, command=None) -> dict
         "seconds": time.perf_counter() - t0,
     }
     report = _report(settings, base, seeds, sweep, stats, opt, cols, worst, summary)
-    io.atomic_write_text(out / "report.md", report)
-    io.write_json(out / "summary.json", summary)
-    io.write_json(out / "meta.json", {**meta, "summary": summary})
+    atomic_write_text(out / "report.md", report)
+    write_json(out / "summary.json", summary)
+    write_json(out / "meta.json", {**meta, "summary": summary})
     return summary
 
 

@@ -77,6 +77,7 @@ __all__ = [
     "drive",
     "settle_steps",
     "step_bucket",
+    "kernel_name",
 ]
 
 # Simulations per device in one compiled call. lax.scan: small enough that the carry (≈ 9
@@ -626,6 +627,16 @@ def simulate(
     run = _runner(scenario.hold, scenario.comfort, dtype, kernel, int(unroll), mesh)
     return _chunked(run, scenario, k_s.astype(dtype), b_s.astype(dtype), seeds, dtype,
                     int(max_batch), on_chunk, mesh)
+
+
+def kernel_name(method: str = "time", kernel: str | None = None) -> str:
+    """What :func:`simulate` computes with for ``method`` and ``kernel`` on the default
+    backend, as meta.json records it: ``"spectral"``, or the time-domain ``"native"`` or
+    ``"scan"`` (bit-identical). A time-domain answer may build the native kernel (once per
+    machine, as the run itself does); a spectral one touches nothing of it."""
+    if method == "spectral":
+        return "spectral"
+    return native.resolve(kernel)
 
 
 def _simulate_traced(scenario, k_s, b_s, seeds, *, method, dtype, kernel, unroll) -> Metrics:

@@ -7,9 +7,9 @@ over the seeds and checked against them.
 
 A long sweep survives a kill: with ``checkpoint=FOLDER`` the grid runs block by block (a range
 of designs × a range of seeds of one cell) and each finished block is saved on its own,
-checksummed (:func:`qcm_jax.io.save_checkpoint`); ``resume=True`` loads the blocks found there
-and computes only the others. A simulation's result does not depend on the batch it is in, so
-the resumed result is bit-identical to an uninterrupted run's.
+checksummed (:func:`qcm_jax.checkpoints.save_checkpoint`); ``resume=True`` loads the blocks
+found there and computes only the others. A simulation's result does not depend on the batch it
+is in, so the resumed result is bit-identical to an uninterrupted run's.
 """
 
 from __future__ import annotations
@@ -22,7 +22,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from qcm_jax import criteria, io, limits
+from qcm_jax import criteria, limits
+from qcm_jax.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from qcm_jax.metadata import git_state, project_version
 from qcm_jax.simulate import STATUS_OK, Scenario, n_steps, simulate, validate_scenario
 from qcm_jax.vehicle import stiffness_damping, validate_design
 
@@ -141,7 +143,8 @@ def run_sweep(
 
     Raises:
         ValueError: bad inputs, or (``resume``) a checkpoint of other inputs, of another
-            version, or missing, truncated or corrupt (:class:`qcm_jax.io.CheckpointError`).
+            version, or missing, truncated or corrupt
+            (:class:`qcm_jax.checkpoints.CheckpointError`).
     """
     from qcm_jax.road import road_k
 
@@ -246,7 +249,7 @@ def _fingerprint(inputs: dict) -> str:
 
 def _version() -> dict:
     # The version and the commit: another build may round differently in the last bits.
-    return {"qcm_jax_version": io._project_version(), "git_commit": io._git_state()["commit"]}
+    return {"qcm_jax_version": project_version(), "git_commit": git_state()["commit"]}
 
 
 def read_checkpoint_header(folder) -> dict:
@@ -254,18 +257,19 @@ def read_checkpoint_header(folder) -> dict:
     given), checked to be a sweep checkpoint written by this qcm_jax version.
 
     Raises:
-        qcm_jax.io.CheckpointError: no checkpoint, a corrupt one, or one of another version.
+        qcm_jax.checkpoints.CheckpointError: no checkpoint, a corrupt one, or one of another
+            version.
     """
     path = Path(folder) / _HEADER
-    _arrays, meta = io.load_checkpoint(path)
+    _arrays, meta = load_checkpoint(path)
     if meta.get("kind") != _KIND:
-        raise io.CheckpointError(f"{path}: not a sweep checkpoint")
+        raise CheckpointError(f"{path}: not a sweep checkpoint")
     made, this = {k: meta.get(k) for k in _version()}, _version()
     if made != this:
         def text(v):
             return f"{v['qcm_jax_version']} (commit {(v['git_commit'] or 'unknown')[:12]})"
-        raise io.CheckpointError(f"{path}: made by qcm-jax {text(made)}, this is {text(this)}; "
-                                 "its blocks may differ in the last bits: start a new sweep")
+        raise CheckpointError(f"{path}: made by qcm-jax {text(made)}, this is {text(this)}; "
+                              "its blocks may differ in the last bits: start a new sweep")
     return meta
 
 
@@ -304,7 +308,7 @@ class _Checkpoint:
         self.folder.mkdir(parents=True, exist_ok=True)
         remove_checkpoint(self.folder)  # another run's blocks must not be taken for ours
         self.folder.mkdir(parents=True, exist_ok=True)
-        io.save_checkpoint(self.folder / _HEADER, {}, {
+        save_checkpoint(self.folder / _HEADER, {}, {
             "kind": _KIND, **_version(), "fingerprint": self.fingerprint,
             "n_blocks": self.n_blocks, "block_size": int(block_size),
             "info": {} if info is None else info})
@@ -312,25 +316,25 @@ class _Checkpoint:
     def check_header(self) -> None:
         meta = read_checkpoint_header(self.folder)
         if meta.get("fingerprint") != self.fingerprint:
-            raise io.CheckpointError(
+            raise CheckpointError(
                 f"{self.folder / _HEADER}: the checkpoint is of another sweep (its scenario, "
                 "grid, seeds, method, precision or blocks differ)")
         _remove_temporaries(self.folder)
 
     def save_block(self, number: int, arrays: dict) -> None:
-        io.save_checkpoint(self._block_path(number), arrays,
-                           {"fingerprint": self.fingerprint, "block": number})
+        save_checkpoint(self._block_path(number), arrays,
+                        {"fingerprint": self.fingerprint, "block": number})
 
     def load_block(self, number: int, shape: tuple) -> dict | None:
         """The block's arrays, or None when it was not finished before the kill."""
         path = self._block_path(number)
         if not os.path.exists(path):
             return None
-        arrays, meta = io.load_checkpoint(path)
+        arrays, meta = load_checkpoint(path)
         names = {"status", *METRICS}
         if (meta.get("fingerprint") != self.fingerprint or meta.get("block") != number
                 or set(arrays) != names or any(a.shape != shape for a in arrays.values())):
-            raise io.CheckpointError(f"{path}: not a block of this sweep's checkpoint")
+            raise CheckpointError(f"{path}: not a block of this sweep's checkpoint")
         return arrays
 
 

@@ -14,8 +14,10 @@ import numpy as np
 import pytest
 
 import qcm_jax
-from qcm_jax import cli, config, io, nsga2
+from qcm_jax import cli, config, nsga2
+from qcm_jax.checkpoints import CheckpointError
 from qcm_jax.errors import InputError
+from qcm_jax.files import OutputError
 
 simulate_module = importlib.import_module("qcm_jax.simulate")  # the package's name is the function
 
@@ -72,8 +74,8 @@ def test_input_error_classes():
     from qcm_jax.cli._args import UsageError
 
     assert issubclass(UsageError, InputError)
-    assert not issubclass(io.OutputError, InputError)  # io's own; the CLI lists it too
-    assert io.OutputError in cli._INPUT_ERRORS and io.CheckpointError in cli._INPUT_ERRORS
+    assert not issubclass(OutputError, InputError)  # the files' own; the CLI lists it too
+    assert OutputError in cli._INPUT_ERRORS and CheckpointError in cli._INPUT_ERRORS
 
 
 def _zdt(bug):

@@ -1,5 +1,5 @@
-"""``io.write_csv`` formats a column at a time; its bytes must be those of the plain writer it
-replaced: ``csv.writer`` fed one row at a time, each cell formatted on its own."""
+"""``csv_writer.write_csv`` formats a column at a time; its bytes must be those of the plain
+writer it replaced: ``csv.writer`` fed one row at a time, each cell formatted on its own."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import csv
 import numpy as np
 import pytest
 
-from qcm_jax import io
+from qcm_jax import csv_writer
 
 
 def _reference_cell(value, float_format: str) -> str:
@@ -72,9 +72,9 @@ def _random_columns(rng, n: int) -> dict:
 @pytest.mark.parametrize("n", [0, 1, 5, 63, 64, 200, 1001])
 @pytest.mark.parametrize("float_format", ["%.10g", "%.17g", "%.3f", "%e", "%s", "%.2f,x"])
 def test_columns_byte_identical_to_row_writer(tmp_path, monkeypatch, n, float_format):
-    monkeypatch.setattr(io, "_CSV_BLOCK_ROWS", 97)  # several blocks, some runs cut across
+    monkeypatch.setattr(csv_writer, "_CSV_BLOCK_ROWS", 97)  # several blocks, some runs cut across
     columns = _random_columns(np.random.default_rng(n), n)
-    io.write_csv(tmp_path / "new.csv", columns, float_format=float_format)
+    csv_writer.write_csv(tmp_path / "new.csv", columns, float_format=float_format)
     _reference_columns(tmp_path / "ref.csv", columns, float_format)
     assert (tmp_path / "new.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()
 
@@ -83,16 +83,16 @@ def test_columns_byte_identical_to_row_writer(tmp_path, monkeypatch, n, float_fo
 def test_single_column_byte_identical(tmp_path, values):
     # The csv module writes a row of one empty cell as '""'.
     for name in ("x", ""):
-        io.write_csv(tmp_path / "new.csv", {name: np.asarray(values)})
+        csv_writer.write_csv(tmp_path / "new.csv", {name: np.asarray(values)})
         _reference_columns(tmp_path / "ref.csv", {name: np.asarray(values)})
         assert (tmp_path / "new.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()
 
 
 def test_rows_byte_identical(tmp_path, monkeypatch):
-    monkeypatch.setattr(io, "_CSV_BLOCK_ROWS", 3)
+    monkeypatch.setattr(csv_writer, "_CSV_BLOCK_ROWS", 3)
     rows = [{"a": 1.5, "b": "x,y"}, {"b": None, "c": np.float32(0.1)}, {"a": np.nan},
             {"c": True, "a": np.int64(7)}, {}, {"d": 'q"', "a": -0.0}, {"a": float("inf")}]
-    io.write_csv(tmp_path / "new.csv", rows)
+    csv_writer.write_csv(tmp_path / "new.csv", rows)
     header = []
     for row in rows:
         header += [k for k in row if k not in header]
@@ -102,12 +102,12 @@ def test_rows_byte_identical(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("rows", [[], [{}], [{}, {}, {}]])
 def test_rows_without_cells(tmp_path, rows):
-    io.write_csv(tmp_path / "new.csv", rows)
+    csv_writer.write_csv(tmp_path / "new.csv", rows)
     _reference_csv(tmp_path / "ref.csv", [], [[] for _ in rows])
     assert (tmp_path / "new.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()
 
 
 def test_no_columns(tmp_path):
-    io.write_csv(tmp_path / "new.csv", {})
+    csv_writer.write_csv(tmp_path / "new.csv", {})
     _reference_csv(tmp_path / "ref.csv", [], [])
     assert (tmp_path / "new.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()

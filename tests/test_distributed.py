@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from qcm_jax.io import load_npz_safe
+from qcm_jax.serialize import load_npz_safe
 
 ENV = {k: v for k, v in os.environ.items() if not k.startswith("XLA_")}
 

@@ -1,37 +1,37 @@
-"""Files: atomic writes, JSON/CSV/NPZ/figures, output folders, run metadata, checkpoints."""
+"""Files: atomic writes, JSON/CSV/NPZ/figures, output folders (qcm_jax.files, .serialize,
+.csv_writer), run metadata (qcm_jax.metadata), checkpoints (qcm_jax.checkpoints)."""
 
 from __future__ import annotations
 
+import ast
 import csv
 import json
 import os
 import re
 import stat
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from qcm_jax import io as qio
-from qcm_jax.io import (
-    CheckpointError,
+from qcm_jax import files, metadata
+from qcm_jax.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from qcm_jax.csv_writer import write_csv
+from qcm_jax.files import (
     OutputError,
     OutputExistsError,
     atomic_write,
     atomic_write_bytes,
     atomic_write_text,
     check_out_dir,
-    load_checkpoint,
-    load_npz_safe,
     prepare_out_dir,
-    run_meta,
     safe_join,
-    save_checkpoint,
     save_figure,
-    write_csv,
-    write_json,
-    write_npz,
 )
+from qcm_jax.metadata import run_meta
+from qcm_jax.serialize import load_npz_safe, write_json, write_npz
 
 IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
 
@@ -80,7 +80,7 @@ def test_failure_in_rename_leaves_no_temp(tmp_path, monkeypatch):
     def broken_replace(src, dst):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(qio.os, "replace", broken_replace)
+    monkeypatch.setattr(files.os, "replace", broken_replace)
     with pytest.raises(OSError):
         atomic_write_bytes(tmp_path / "x.bin", b"123")
     assert list(tmp_path.iterdir()) == []
@@ -329,7 +329,7 @@ def test_out_dir_not_writable(tmp_path):
 def test_out_dir_not_writable_as_reported_by_access(tmp_path, monkeypatch):
     # The same checks as above, for runs as root (where the real permission test is skipped).
     (tmp_path / "existing").mkdir()
-    monkeypatch.setattr(qio.os, "access", lambda path, mode: False)
+    monkeypatch.setattr(files.os, "access", lambda path, mode: False)
     with pytest.raises(OutputError, match=re.escape(f"{tmp_path} is not writable")):
         check_out_dir(tmp_path / "new" / "deeper")
     with pytest.raises(OutputError, match="folder is not writable"):
@@ -341,7 +341,7 @@ def test_prepare_out_dir_probe_catches_what_access_misses(tmp_path, monkeypatch)
     def no_temp(*args, **kwargs):
         raise OSError(30, "Read-only file system")
 
-    monkeypatch.setattr(qio.tempfile, "TemporaryFile", no_temp)
+    monkeypatch.setattr(files.tempfile, "TemporaryFile", no_temp)
     with pytest.raises(OutputError, match="not writable .*Read-only file system"):
         prepare_out_dir(tmp_path / "x")
 
@@ -382,7 +382,7 @@ def test_run_meta_is_json_and_complete():
         "simulation": {"speed": np.float64(30.0), "dt": float("nan")},
         "design": {"fn": np.array([1.0, 2.0])},
     }
-    meta = run_meta(settings, seeds=np.arange(3), command=["qcm-jax", "run"])
+    meta = run_meta(settings, kernel="scan", seeds=np.arange(3), command=["qcm-jax", "run"])
     text = json.dumps(meta, allow_nan=False)
     back = _strict_json(text)
     assert back["settings"] == {
@@ -398,7 +398,7 @@ def test_run_meta_is_json_and_complete():
     assert back["jax"]["backend"] == "cpu" or back["jax"]["backend"]
     assert isinstance(back["jax"]["devices"], list) and back["jax"]["devices"]
     assert isinstance(back["jax"]["x64"], bool)
-    assert back["jax"]["kernel"] in ("native", "scan")
+    assert back["jax"]["kernel"] == "scan"  # what the caller said ran
     assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\+00:00", back["timestamp_utc"])
     commit = back["git"]["commit"]
     assert commit is None or re.fullmatch(r"[0-9a-f]{40}", commit)
@@ -407,7 +407,7 @@ def test_run_meta_is_json_and_complete():
 
 
 def test_run_meta_default_command_is_argv(monkeypatch):
-    monkeypatch.setattr(qio.sys, "argv", ["prog", "--x", "1"])
+    monkeypatch.setattr(metadata.sys, "argv", ["prog", "--x", "1"])
     assert run_meta({})["command"] == ["prog", "--x", "1"]
 
 
@@ -415,8 +415,79 @@ def test_run_meta_survives_missing_git(monkeypatch):
     def no_git(*args, **kwargs):
         raise FileNotFoundError("git")
 
-    monkeypatch.setattr(qio.subprocess, "run", no_git)
+    monkeypatch.setattr(metadata.subprocess, "run", no_git)
     assert run_meta({})["git"] == {"commit": None, "dirty": None}
+
+
+def test_run_meta_records_the_kernel_it_is_told():
+    assert run_meta({}, kernel="spectral")["jax"]["kernel"] == "spectral"
+    assert run_meta({})["jax"]["kernel"] is None  # not told: not recorded, never guessed
+    with pytest.raises(ValueError, match="kernel = 'lsim': expected one of native, scan"):
+        run_meta({}, kernel="lsim")
+
+
+FILE_MODULES = ("io", "files", "serialize", "csv_writer", "metadata", "checkpoints")
+
+
+def test_file_modules_do_not_import_the_kernels():
+    # meta.json is told which kernel ran: importing qcm_jax.native may start a C++ build.
+    root = Path(files.__file__).parent
+    for name in FILE_MODULES:
+        tree = ast.parse((root / f"{name}.py").read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                named = [node.module or ""] + [f"{node.module}.{a.name}" for a in node.names]
+            elif isinstance(node, ast.Import):
+                named = [a.name for a in node.names]
+            else:
+                continue
+            assert not any(n.startswith(("qcm_jax.native", "qcm_jax.simulate")) for n in named), (
+                name, ast.unparse(node))
+
+
+_NO_BUILD = r"""
+import json, sys
+from pathlib import Path
+from qcm_jax import metadata, serialize
+from qcm_jax.simulate import kernel_name
+out = Path(sys.argv[1])
+serialize.write_json(out / "meta.json", metadata.run_meta({}, kernel=kernel_name("spectral")))
+from qcm_jax import cli, native
+code = cli.main(["simulate", "--method", "spectral", "--fn", "1", "--xi", "0.3", "--length",
+                 "20", "--out", str(out / "run"), "--quiet"])
+print(json.dumps([code, native._library.cache_info().currsize, native._compiler_version
+                  .cache_info().currsize]))
+"""
+
+
+def test_a_spectral_run_writes_its_meta_without_building_the_native_kernel(tmp_path):
+    # A compiler that only leaves a trace, and an empty kernel cache: a build (or even the
+    # compiler's --version, the first step of one) would show.
+    trace = tmp_path / "compiler-was-run"
+    fake = tmp_path / "fakecxx"
+    fake.write_text(f"#!/bin/sh\ntouch {trace}\nexit 1\n")
+    fake.chmod(0o755)
+    cache = tmp_path / "native-cache"
+    env = {**os.environ, "CXX": str(fake), "QCM_JAX_NATIVE_DIR": str(cache),
+           "QCM_JAX_KERNEL": "auto", "JAX_PLATFORMS": "cpu"}
+    done = subprocess.run([sys.executable, "-c", _NO_BUILD, str(tmp_path)], env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    code, libraries, versions = json.loads(done.stdout.strip().splitlines()[-1])
+    assert code == 0 and libraries == 0 and versions == 0
+    assert not trace.exists() and not (cache.exists() and any(cache.iterdir()))
+    for meta_file in (tmp_path / "meta.json", tmp_path / "run" / "meta.json"):
+        assert json.loads(meta_file.read_text())["jax"]["kernel"] == "spectral"
+
+
+def test_io_keeps_the_old_names_for_callers_not_yet_moved():
+    from qcm_jax import checkpoints, csv_writer, io, serialize
+
+    assert io.run_meta is metadata.run_meta and io.write_csv is csv_writer.write_csv
+    assert io._project_version is metadata.project_version and io._git_state is metadata.git_state
+    assert io.load_checkpoint is checkpoints.load_checkpoint and io.write_npz is serialize.write_npz
+    assert io.prepare_out_dir is files.prepare_out_dir and io.OutputError is files.OutputError
+    assert set(io.__all__) <= set(dir(io))
 
 
 # ---- checkpoints -----------------------------------------------------------------------------
@@ -544,8 +615,8 @@ def test_checkpoint_refuses_reserved_names_and_objects(tmp_path):
 
 
 def test_no_pickle_or_eval_in_sources():
-    root = Path(qio.__file__).parent
-    for name in ("io.py", "config.py"):
+    root = Path(files.__file__).parent
+    for name in ("io.py", "files.py", "serialize.py", "checkpoints.py", "config.py"):
         source = (root / name).read_text()
         assert "allow_pickle=True" not in source
         assert not re.search(r"^\s*(import|from)\s+pickle", source, re.MULTILINE)

@@ -19,7 +19,7 @@ from matplotlib.contour import ContourSet
 from matplotlib.figure import Figure
 
 from qcm_jax import plots
-from qcm_jax.io import save_figure
+from qcm_jax.files import save_figure
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from qcm_jax.cli import main
-from qcm_jax.io import load_npz_safe
+from qcm_jax.serialize import load_npz_safe
 from qcm_jax.simulate import Scenario, simulate
 from qcm_jax.sweep import from_npz_arrays, run_sweep, summarize, summary_columns
 from qcm_jax.vehicle import stiffness_damping

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 from _one_line import assert_refused
 
-from qcm_jax import cli, io, sweep
+from qcm_jax import checkpoints, cli, serialize, sweep
 from qcm_jax.simulate import Scenario
 
 SWEEP = ["sweep", "--length", "100", "--fn", "0.5:4:40", "--xi", "0.1:0.9:8", "--seeds", "4",
@@ -117,7 +117,7 @@ def test_interrupted_while_writing_the_outputs(runs, tmp_path, monkeypatch):
     def killed_here(*_args, **_kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(io, "write_npz", killed_here)
+    monkeypatch.setattr(serialize, "write_npz", killed_here)
     assert cli.main(["sweep", "--resume", str(folder), "--quiet"]) == 130
     assert (folder / "sweep.csv").exists() and not (folder / "sweep.npz").exists()
     assert len(_blocks(folder)) == 80  # every block is saved before any output is written
@@ -165,16 +165,17 @@ def test_resume_with_other_settings_is_refused(runs, tmp_path, capsys):
 def test_resume_of_another_version_is_refused(runs, tmp_path, capsys):
     folder = _copy(runs, tmp_path)
     header = folder / sweep.CHECKPOINT_DIR / "sweep.npz"
-    arrays, meta = io.load_checkpoint(header)
-    io.save_checkpoint(header, arrays, {**meta, "qcm_jax_version": "0.0.1"})  # valid checksum
+    arrays, meta = checkpoints.load_checkpoint(header)
+    # a valid checksum, another version
+    checkpoints.save_checkpoint(header, arrays, {**meta, "qcm_jax_version": "0.0.1"})
     _refused(["sweep", "--resume", str(folder)], folder, capsys, "made by qcm-jax 0.0.1")
 
 
 def test_block_of_another_sweep_is_refused(runs, tmp_path, capsys):
     folder = _copy(runs, tmp_path)
     block = _blocks(folder)[0]
-    arrays, meta = io.load_checkpoint(block)
-    io.save_checkpoint(block, arrays, {**meta, "fingerprint": "0" * 64})
+    arrays, meta = checkpoints.load_checkpoint(block)
+    checkpoints.save_checkpoint(block, arrays, {**meta, "fingerprint": "0" * 64})
     _refused(["sweep", "--resume", str(folder)], folder, capsys, str(block), "not a block")
 
 
@@ -252,5 +253,5 @@ def test_fresh_run_drops_the_blocks_of_an_earlier_one(tmp_path):
     _equal(result, sweep.run_sweep(SCENARIO, **GRID))
     _equal(sweep.run_sweep(SCENARIO, **GRID, checkpoint=folder, block_size=7, resume=True),
            result)
-    with pytest.raises(io.CheckpointError, match="another sweep"):
+    with pytest.raises(checkpoints.CheckpointError, match="another sweep"):
         sweep.run_sweep(SCENARIO, **GRID, checkpoint=folder, block_size=4, resume=True)

@@ -15,7 +15,10 @@ import os
 import sys
 import traceback
 
-from qcm_jax import io, native
+from qcm_jax import native
+from qcm_jax.checkpoints import CheckpointError
+from qcm_jax.files import OutputError
+from qcm_jax.metadata import project_version
 from qcm_jax.errors import InputError
 from qcm_jax.cli._args import (
     _DESIGN,
@@ -46,9 +49,10 @@ from qcm_jax.cli._commands import (
 __all__ = ["main", "build_parser"]
 
 ENV_DEBUG = "QCM_JAX_DEBUG"
-# The user's mistakes: one line, exit 2. io's classes are ValueErrors of their own (an output
-# folder that cannot be used, a corrupt checkpoint), both about what the user pointed us at.
-_INPUT_ERRORS = (InputError, io.OutputError, io.CheckpointError)
+# The user's mistakes: one line, exit 2. OutputError and CheckpointError are ValueErrors of their
+# own (an output folder that cannot be used, a corrupt checkpoint), both about what the user
+# pointed us at.
+_INPUT_ERRORS = (InputError, OutputError, CheckpointError)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -60,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=PROG, description="Quarter-car suspension simulation and "
                      "optimization in JAX (reproduces and extends the paper's study).")
     parser.add_argument("--version", action="version",
-                        version=f"%(prog)s {io._project_version()}")  # as meta.json records it
+                        version=f"%(prog)s {project_version()}")  # as meta.json records it
     parser.add_argument("--debug", action="store_true",
                         help=f"print the traceback of an internal error (env {ENV_DEBUG}=1)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)

@@ -351,7 +351,7 @@ def _scenario_text(settings, scenario) -> str:
 
 def _check_out_file(path: str, force: bool) -> Path:
     """An output file may be written: its folder is writable, and it is new or --force."""
-    from qcm_jax import io
+    from qcm_jax import files
 
     p = Path(path)
     if p.is_dir():
@@ -359,8 +359,8 @@ def _check_out_file(path: str, force: bool) -> Path:
     if p.exists() and not force:
         raise UsageError(f"{path}: file exists (use --force to overwrite)")
     try:
-        io.check_out_dir(p.parent if str(p.parent) else ".", force=True)
-    except io.OutputError:
+        files.check_out_dir(p.parent if str(p.parent) else ".", force=True)
+    except files.OutputError:
         raise UsageError(f"{path}: cannot write it, {p.parent} is not a writable folder"
                          ) from None
     return p

@@ -64,10 +64,11 @@ def _check_optimize_sizes(settings, grid) -> None:
 
 
 def _cmd_simulate(args) -> int:
-    from qcm_jax import io, limits, scenario as sc, tables
+    from qcm_jax import files, limits, metadata, scenario as sc, serialize, tables
+    from qcm_jax.csv_writer import write_csv
     from qcm_jax.progress import Progress
     from qcm_jax.road import road_k
-    from qcm_jax.simulate import simulate, validate_scenario
+    from qcm_jax.simulate import kernel_name, simulate, validate_scenario
     from qcm_jax.vehicle import validate_design
 
     settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN])
@@ -80,7 +81,7 @@ def _cmd_simulate(args) -> int:
         validate_design(k_s, b_s)
         validate_scenario(scenario, k_s)
         if args.out and _writer():
-            io.check_out_dir(args.out, force=args.force)
+            files.check_out_dir(args.out, force=args.force)
     method = settings["simulation"]["method"]
     total = len(k_s) * len(seeds)
     with Progress(total, "simulate", enabled=_progress_enabled(args)) as bar:
@@ -90,17 +91,18 @@ def _cmd_simulate(args) -> int:
         metrics, fn, xi, k_s, b_s, seeds, speed=scenario.speed, road_k=road_k(scenario.road),
         static_force=scenario.vehicle.static_load,
     )
-    meta = io.run_meta(settings, seeds=seeds.tolist(), command=[PROG, *sys.argv[1:]])
+    meta = metadata.run_meta(settings, kernel=kernel_name(method), seeds=seeds.tolist(),
+                             command=[PROG, *sys.argv[1:]])
     meta["command_name"] = "simulate"
     if args.out and _writer():
-        out = io.prepare_out_dir(args.out, force=args.force)
-        io.write_csv(out / "results.csv", columns)
-        io.write_json(out / "results.json", {"results": tables.rows(columns), "meta": meta})
-        io.write_json(out / "meta.json", meta)
+        out = files.prepare_out_dir(args.out, force=args.force)
+        write_csv(out / "results.csv", columns)
+        serialize.write_json(out / "results.json", {"results": tables.rows(columns), "meta": meta})
+        serialize.write_json(out / "meta.json", meta)
     if not _writer():
         return 0
     if args.json:
-        print(json.dumps({"results": tables.rows(columns), "meta": io.to_jsonable(meta)},
+        print(json.dumps({"results": tables.rows(columns), "meta": serialize.to_jsonable(meta)},
                          allow_nan=False))
     elif not args.quiet:
         print(f"# {_scenario_text(settings, scenario)}, method = {method}")
@@ -199,8 +201,10 @@ def _cmd_road(args) -> int:
 
 
 def _cmd_sweep(args) -> int:
-    from qcm_jax import criteria, io, limits, scenario as sc
+    from qcm_jax import criteria, files, limits, metadata, scenario as sc, serialize
+    from qcm_jax.csv_writer import write_csv
     from qcm_jax.progress import Progress
+    from qcm_jax.simulate import kernel_name
     from qcm_jax.sweep import (CHECKPOINT_DIR, check_sizes, remove_checkpoint, run_sweep,
                                summary_columns, to_npz_arrays)
     from qcm_jax.tables import format_table
@@ -228,10 +232,10 @@ def _cmd_sweep(args) -> int:
         n_total = (len(sw["speed"]) or 1) * (len(sw["road_k"]) or 1) * len(seeds) \
             * len(sw["fn"]) * len(sw["xi"])
         if out_dir and _writer():
-            io.check_out_dir(out_dir, force=args.force or bool(args.resume))
+            files.check_out_dir(out_dir, force=args.force or bool(args.resume))
     checkpoint = None
     if out_dir and _writer():  # the folder holds the checkpoint from the start
-        out = io.prepare_out_dir(out_dir, force=args.force or bool(args.resume))
+        out = files.prepare_out_dir(out_dir, force=args.force or bool(args.resume))
         checkpoint = out / CHECKPOINT_DIR
     with Progress(n_total, "sweep", enabled=_progress_enabled(args)) as bar:
         result = run_sweep(scenario, sw["fn"], sw["xi"], seeds, speeds=sw["speed"] or None,
@@ -243,15 +247,16 @@ def _cmd_sweep(args) -> int:
     columns = summary_columns(result)
     failed = int((result.status != 0).sum())
     if out_dir and _writer():
-        io.write_csv(out / "sweep.csv", columns)
-        io.write_npz(out / "sweep.npz", **to_npz_arrays(result))
-        meta = io.run_meta(settings, seeds=seeds.tolist(), command=[PROG, *sys.argv[1:]])
+        write_csv(out / "sweep.csv", columns)
+        serialize.write_npz(out / "sweep.npz", **to_npz_arrays(result))
+        meta = metadata.run_meta(settings, kernel=kernel_name(settings["simulation"]["method"]),
+                                 seeds=seeds.tolist(), command=[PROG, *sys.argv[1:]])
         meta["command_name"] = "sweep"
         meta["failed_simulations"] = failed
         if not no_figures:
             _sweep_figures(out, result, settings,
                            criteria.safety_limit(scenario.vehicle.static_load))
-        io.write_json(out / "meta.json", meta)
+        serialize.write_json(out / "meta.json", meta)
         remove_checkpoint(checkpoint)  # finished: the outputs hold everything
     if not args.quiet and _writer():
         print(f"# sweep: {n_total:,} simulations, {failed} failed; "
@@ -496,7 +501,7 @@ def _cmd_optimize(args) -> int:
 
 
 def _cmd_reproduce(args) -> int:
-    from qcm_jax import io
+    from qcm_jax import files
     from qcm_jax.optimize import validate_problem
     from qcm_jax.progress import Progress
     from qcm_jax.reproduce import reproduce
@@ -512,9 +517,9 @@ def _cmd_reproduce(args) -> int:
         check_grid_size(1005 * settings["simulation"]["seeds"], settings["simulation"]["seeds"])
         validate_problem(problem_from_settings(settings))
         if _writer():
-            io.check_out_dir(args.out, force=args.force)
+            files.check_out_dir(args.out, force=args.force)
     if _writer():
-        out = io.prepare_out_dir(args.out, force=args.force)
+        out = files.prepare_out_dir(args.out, force=args.force)
     else:
         out = None
     n = settings["simulation"]["seeds"]

@@ -3,7 +3,7 @@
 Every function takes plain NumPy arrays (results are computed elsewhere and passed in; this module
 never runs a simulation) and returns a :class:`matplotlib.figure.Figure` built with the
 object-oriented API, so it works headless and in threads (no pyplot state). Save it with
-``qcm_jax.io.save_figure(fig, path, dpi=150)``.
+``qcm_jax.files.save_figure(fig, path, dpi=150)``.
 
 Conventions shared by all figures:
 
