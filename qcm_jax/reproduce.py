@@ -15,10 +15,11 @@ import numpy as np
 
 from qcm_jax import criteria, metadata, plots, scenario as sc_lib, selection, study, tables
 from qcm_jax.csv_writer import write_csv
+from qcm_jax.descriptors import road_sets
 from qcm_jax.files import atomic_write_text, save_figure
+from qcm_jax.road import road_grid, road_k
 from qcm_jax.serialize import write_json, write_npz
 from qcm_jax.simulate import kernel_name
-from qcm_jax.road import periodogram, psd_at_n0, road_grid, road_k, road_samples
 from qcm_jax.sweep import run_sweep, summarize, summary_columns, to_npz_arrays
 
 __all__ = ["reproduce"]
@@ -28,19 +29,10 @@ PAPER_XI = (0.1, 0.3, 0.5, 0.7, 0.9)
 
 def _roads_figure(out: Path, settings, seed: int) -> None:
     base = sc_lib.build_scenario(settings)
-    n_samples, length = road_grid(base.road, base.speed, base.dt)
-    x = np.arange(n_samples + 1) * base.speed * base.dt
-    profiles, psds = [], []
-    for k in (2, 3, 4, 5):
-        spec = base.road._replace(k=float(k), iso_class=None)
-        h = np.asarray(road_samples(spec, [seed], base.speed, base.dt))[0]
-        profiles.append((f"K = {k}", x, h))
-        n, psd = periodogram(h, length)
-        keep = n <= spec.n_max * (1 + 1e-9)
-        psds.append((f"K = {k}", n[keep], psd[keep], float(psd_at_n0(k))))
-    title = f"eq. 15 roads, L = {length:.6g} m, seed {seed}"
-    save_figure(plots.plot_roads(profiles, title=title), out / "fig5_roads.png")
-    save_figure(plots.plot_road_psd(psds, title=title), out / "fig5_psd.png")
+    sets = road_sets(base, [seed], [(f"K = {k}", float(k)) for k in (2, 3, 4, 5)])
+    title = f"eq. 15 roads, L = {road_grid(base.road, base.speed, base.dt)[1]:.6g} m, seed {seed}"
+    save_figure(plots.plot_road_sets(sets, title=title), out / "fig5_roads.png")
+    save_figure(plots.plot_road_set_psds(sets, title=title), out / "fig5_psd.png")
 
 
 def _crossovers(fn, acc_mean):
@@ -72,16 +64,10 @@ def reproduce(settings: dict, out: Path, *, progress=None, command=None) -> dict
     write_csv(out / "sweep.csv", summary_columns(sweep))
     write_npz(out / "sweep.npz", **to_npz_arrays(sweep))
     stats = {m: summarize(sweep.values[m][0, 0], axis=0) for m in ("acc_rms", "fdyn_rms")}
-    title = (f"K = {road_k(base.road):g}, v = {base.speed:g} m/s, L = {base.road.length:g} m, "
-             f"{len(seeds)} road seeds")
-    band = len(seeds) > 1
-    for metric, name, no in (("acc", "acc_rms", 6), ("fdyn", "fdyn_rms", 7)):
-        fig = plots.plot_metric_vs_fn(fn, np.asarray(PAPER_XI), stats[name]["mean"].T,
-                                      lo=stats[name]["p05"].T if band else None,
-                                      hi=stats[name]["p95"].T if band else None,
-                                      metric=metric, title=title,
-                                      fdyn_limit=criteria.safety_limit(base.vehicle.static_load))
-        save_figure(fig, out / f"fig{no}_{metric}_vs_fn.png")
+    for name, fig in plots.sweep_figures(
+            sweep, road_length=base.road.length, maps=False,
+            fdyn_limit=criteria.safety_limit(base.vehicle.static_load)):
+        save_figure(fig, out / name)
 
     # Fig. 8 and Table 5 (ours)
     o = settings["optimize"]

@@ -20,6 +20,7 @@ from __future__ import annotations
 import functools
 import math
 from functools import partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -28,10 +29,11 @@ from jax import lax
 
 from qcm_jax import road as road_lib
 from qcm_jax.types import LANES, STATUS_NONFINITE, STATUS_OK, Metrics, Scenario, Vehicle
-from qcm_jax.vehicle import power_gains
+from qcm_jax.vehicle import mode_frequencies_hz, power_gains, transfer_functions
 from qcm_jax.weighting import wk_response
 
-__all__ = ["harmonic_frequencies_hz", "spectral_rms", "spectral_metrics"]
+__all__ = ["FrequencyResponses", "RESPONSE_FREQUENCIES_HZ", "frequency_responses",
+           "harmonic_frequencies_hz", "spectral_rms", "spectral_metrics"]
 
 
 def harmonic_frequencies_hz(scenario, *, xp=np) -> tuple[np.ndarray, np.ndarray]:
@@ -41,6 +43,45 @@ def harmonic_frequencies_hz(scenario, *, xp=np) -> tuple[np.ndarray, np.ndarray]
     amps = road_lib.harmonic_amplitudes(scenario.road, length, xp=xp)
     n = np.arange(1, amps.shape[0] + 1) / length
     return n * scenario.speed, amps
+
+
+class FrequencyResponses(NamedTuple):
+    """|H(j 2π f)| per unit road displacement of each design (:func:`frequency_responses`).
+
+    Attributes:
+        frequency_hz: ``(n_freq,)`` Hz.
+        acc: ``(n_designs, n_freq)`` |z̈_s/h|, (m/s²)/m (W_k-weighted if asked).
+        fdyn: ``(n_designs, n_freq)`` |F_dyn/h|, N/m.
+        modes_hz: ``(n_designs, 2)`` undamped bounce and wheel-hop frequencies, Hz.
+    """
+
+    frequency_hz: np.ndarray
+    acc: np.ndarray
+    fdyn: np.ndarray
+    modes_hz: np.ndarray
+
+
+# The figure's axis: 0.1–100 Hz, from below the sprung mode to past W_k's upper band edge.
+RESPONSE_FREQUENCIES_HZ = np.logspace(-1, 2, 1200)
+
+
+def frequency_responses(vehicle: Vehicle, k_s, b_s, frequency_hz=RESPONSE_FREQUENCIES_HZ, *,
+                        weighted: bool = False) -> FrequencyResponses:
+    """Closed-form frequency responses of designs (:func:`~qcm_jax.vehicle.transfer_functions`).
+
+    Args:
+        vehicle: the quarter car.
+        k_s, b_s: ``(n_designs,)`` N/m and N·s/m.
+        frequency_hz: ``(n_freq,)`` real frequencies, Hz.
+        weighted: multiply the acceleration by ISO 2631-1 W_k (as ``comfort = "weighted"``).
+    """
+    f = np.asarray(frequency_hz, np.float64)
+    k_s = np.atleast_1d(np.asarray(k_s, np.float64))
+    b_s = np.atleast_1d(np.asarray(b_s, np.float64))
+    h_acc, h_fdyn, _ = transfer_functions(vehicle, k_s[:, None], b_s[:, None], 2j * np.pi * f)
+    if weighted:
+        h_acc = h_acc * np.asarray(wk_response(f))
+    return FrequencyResponses(f, np.abs(h_acc), np.abs(h_fdyn), mode_frequencies_hz(vehicle, k_s))
 
 
 @partial(jax.jit, static_argnames=("weighted",))

@@ -74,6 +74,17 @@ def test_road_plot_and_psd(tmp_path, capsys):
     assert fig.stat().st_size > 10_000 and psd.stat().st_size > 10_000
 
 
+def test_response_and_wheel_load_draw_their_figures(tmp_path, capsys):
+    response, wheel = tmp_path / "response.png", tmp_path / "wheel.png"
+    code, _, err = run(capsys, "response", "--fn", "1", "1.5", "--xi", "0.3", "--comfort",
+                       "weighted", "--plot", str(response))
+    assert code == 0, err
+    code, _, err = run(capsys, "wheel-load", "--fn", "1.2", "--xi", "0.25", "--length", "20",
+                       "--plot", str(wheel))
+    assert code == 0, err
+    assert response.stat().st_size > 10_000 and wheel.stat().st_size > 10_000
+
+
 def test_config_show_round_trips(tmp_path, capsys):
     code, out, _ = run(capsys, "config", "--show", "--speed", "40", "--road-k", "3")
     assert code == 0

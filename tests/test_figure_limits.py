@@ -17,7 +17,8 @@ DRAWN = ("plot_metric_vs_fn", "plot_design_maps", "plot_pareto")
 
 @pytest.fixture
 def drawn(monkeypatch):
-    """Every figure the commands draw with a safety line, by function name."""
+    """Every figure the commands draw with a safety line, by function name (called through
+    the package or from the plots module that assembles a command's figures)."""
     figures = {name: [] for name in DRAWN}
     for name in DRAWN:
         real = getattr(plots, name)
@@ -28,6 +29,9 @@ def drawn(monkeypatch):
             return fig
 
         monkeypatch.setattr(plots, name, spy)
+        for module in (plots.sweeps, plots.fronts):
+            if getattr(module, name, None) is real:
+                monkeypatch.setattr(module, name, spy)
     return figures
 
 

@@ -12,6 +12,7 @@ import subprocess
 import sys
 import threading
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -99,6 +100,25 @@ def test_plot_roads(tmp_path):
     for ax, (_, _, h) in zip(axes, profiles):
         np.testing.assert_allclose(ax.get_lines()[0].get_ydata(), h * 1e3)
     assert "L = 250 m" in fig.get_suptitle()
+
+
+def test_plot_road_sets_draw_each_sets_first_road_and_periodogram():
+    x = np.linspace(0.0, 100.0, 11)
+    n = np.array([0.01, 0.1, 1.0])
+    sets = [SimpleNamespace(label=f"K = {k}", seeds=np.array(seeds), x=x,
+                            heights=np.stack([(k + s) * 1e-3 * np.ones_like(x) for s in seeds]),
+                            psd_n=n, psd=k * 1e-6 / n**2, model_gd_n0=k * 1e-6)
+            for k, seeds in ((2, [7]), (3, [7, 8]))]
+    profiles = plots.plot_road_sets(sets, title="t")
+    texts = _all_texts(profiles)
+    assert "K = 2" in texts and "K = 3, seed 7" in texts
+    for ax, mm in zip(_main_axes(profiles), (9.0, 10.0)):  # the first seed's road, in mm
+        np.testing.assert_allclose(ax.get_lines()[0].get_ydata(), mm)
+    psd = plots.plot_road_set_psds(sets, title="t")
+    (ax,) = _main_axes(psd)
+    drawn = [np.asarray(line.get_ydata()) for line in ax.get_lines()]
+    for k in (2, 3):  # each set's periodogram, as given
+        assert any(y.shape == n.shape and np.allclose(y, k * 1e-6 / n**2) for y in drawn)
 
 
 def test_plot_roads_bad_shape():
@@ -219,6 +239,22 @@ def test_plot_frequency_response(tmp_path):
     assert any("4–8 Hz" in s and "stomach" in s for s in _legend_texts(fig))
 
 
+def test_plot_design_responses_labels_each_design():
+    f = np.geomspace(0.1, 50.0, 50)
+    acc = np.stack([f, 2 * f])
+    responses = SimpleNamespace(frequency_hz=f, acc=acc, fdyn=3 * acc,
+                                modes_hz=np.array([[1.0, 11.0], [1.5, 11.5]]))
+    fig = plots.plot_design_responses(responses, [1.2, 2.0], [0.25, 0.4], weighted=True)
+    ax_acc, ax_f = _main_axes(fig)
+    legend = _legend_texts(fig)
+    assert "f_ns = 1.2 Hz, ξ_s = 0.25" in legend and "f_ns = 2 Hz, ξ_s = 0.4" in legend
+    np.testing.assert_array_equal(ax_f.get_lines()[1].get_ydata(), 6 * f)
+    assert _vline_at(ax_acc, 11.5) and "W_k-weighted" in _all_texts(fig)
+    assert "W_k" not in _all_texts(plots.plot_design_responses(responses, [1, 2], [0.2, 0.4]))
+    assert plots.design_label(1.0, 0.2, 9869.6, 628.3) == (
+        "f_ns = 1 Hz, ξ_s = 0.2 (k_s = 9870 N/m, b_s = 628 N·s/m)")
+
+
 def test_plot_frequency_response_bad_shape():
     f = np.geomspace(0.1, 50.0, 10)
     with pytest.raises(ValueError, match=r"responses\[0\] h_fdyn"):
@@ -235,6 +271,40 @@ def _sweep():
     xi = np.array([0.1, 0.3, 0.5, 0.7, 0.9])
     acc = 0.1 + 0.05 * fn[None, :] ** 1.5 * (1 + 0.3 * xi[:, None])
     return fn, xi, acc
+
+
+def _sweep_result(n_speed=1, n_k=1, n_seed=3, fn=np.linspace(0.5, 3.0, 5),
+                  xi=np.linspace(0.1, 0.9, 5)):
+    shape = (n_speed, n_k, n_seed, fn.size, xi.size)
+    rng = np.random.default_rng(0)
+    values = {m: rng.uniform(0.2, 1.0, shape) * (1.0 if m == "acc_rms" else 1e3)
+              for m in ("acc_rms", "fdyn_rms")}
+    coords = {"speed": np.arange(1.0, n_speed + 1) * 10, "road_k": np.arange(2.0, 2 + n_k),
+              "seed": np.arange(n_seed), "f_ns": fn, "xi": xi}
+    return SimpleNamespace(coords=coords, values=values)
+
+
+def test_sweep_figures_are_named_and_drawn_as_the_sweep_command_writes_them():
+    result = _sweep_result()
+    named = dict(plots.sweep_figures(result, road_length=50.0, fdyn_limit=1000.0))
+    assert list(named) == ["fig6_acc_vs_fn.png", "fig7_fdyn_vs_fn.png", "design_maps.png"]
+    (ax,) = _main_axes(named["fig6_acc_vs_fn.png"])
+    acc = result.values["acc_rms"][0, 0]  # (seed, f_ns, ξ)
+    for line, j in zip(ax.get_lines(), range(5)):  # one curve per ξ: the mean over the seeds
+        np.testing.assert_allclose(line.get_ydata(), acc[:, :, j].mean(0), rtol=1e-12)
+    assert len(ax.collections) == 5  # the 5–95 % bands
+    assert "L = 50 m, 3 road seeds" in named["fig6_acc_vs_fn.png"].get_suptitle() + _all_texts(
+        named["fig6_acc_vs_fn.png"])
+    assert "threshold 1000 N" in _all_texts(named["design_maps.png"])
+
+    cells = [name for name, _ in plots.sweep_figures(
+        _sweep_result(n_speed=2, n_seed=1, xi=np.linspace(0.1, 0.9, 9)), road_length=50.0,
+        fdyn_limit=625.0, maps=True)]
+    assert cells == ["design_maps_v10_k2.png", "design_maps_v20_k2.png"]  # > 8 ξ: no curves
+    one_seed = dict(plots.sweep_figures(_sweep_result(n_seed=1), road_length=50.0,
+                                        fdyn_limit=625.0, maps=False))
+    assert list(one_seed) == ["fig6_acc_vs_fn.png", "fig7_fdyn_vs_fn.png"]
+    assert not _main_axes(one_seed["fig7_fdyn_vs_fn.png"])[0].collections  # no band
 
 
 def test_plot_metric_vs_fn_acc_with_band(tmp_path):

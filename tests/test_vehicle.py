@@ -98,3 +98,32 @@ def test_bad_designs():
     with pytest.raises(ValueError, match="b_s"):
         validate_design([1000.0], [np.nan])
     validate_design([0.0], [0.0])  # no suspension at all: allowed (f_ns = 0 in sweeps)
+
+
+def test_frequency_responses_are_the_resolvent_and_the_undamped_modes():
+    # The response figure's data: |C (sI − A)⁻¹ B + D| of each design on the whole axis, W_k
+    # (its own state-space realization) applied to the acceleration when asked, and the modes.
+    from qcm_jax.spectral import RESPONSE_FREQUENCIES_HZ, frequency_responses
+    from qcm_jax.weighting import wk_state_space
+
+    k_s, b_s = np.array([5_000.0, 40_000.0]), np.array([300.0, 4_000.0])
+    f = np.array([0.1, 1.0, 4.7, 11.3, 100.0])
+    plain = frequency_responses(PAPER_VEHICLE, k_s, b_s, f)
+    weighted = frequency_responses(PAPER_VEHICLE, k_s, b_s, f, weighted=True)
+    A, B, C, D = state_space(PAPER_VEHICLE, k_s, b_s, xp=np)
+    s = 2j * np.pi * f[:, None, None, None]
+    ref = np.abs((C @ np.linalg.solve(s * np.eye(4) - A, B) + D)[..., 0])  # (freq, design, 3)
+    W = wk_state_space()
+    eye = np.eye(W.A.shape[0])
+    wk = np.abs([(W.C @ np.linalg.solve(2j * np.pi * x * eye - W.A, W.B) + W.D)[0, 0] for x in f])
+    np.testing.assert_allclose(plain.acc, ref[..., 0].T, rtol=1e-10)
+    np.testing.assert_allclose(plain.fdyn, ref[..., 1].T, rtol=1e-10)
+    np.testing.assert_allclose(weighted.acc, ref[..., 0].T * wk, rtol=1e-5)  # W_k in float32
+    np.testing.assert_array_equal(weighted.fdyn, plain.fdyn)
+    np.testing.assert_array_equal(plain.frequency_hz, f)
+    for i, k in enumerate(k_s):
+        A0, *_ = state_space(PAPER_VEHICLE, np.array(k), np.array(0.0), xp=np)
+        ev = np.sort(np.abs(np.linalg.eigvals(A0)))[::2] / (2 * np.pi)
+        np.testing.assert_allclose(plain.modes_hz[i], ev, rtol=1e-10)
+    assert frequency_responses(PAPER_VEHICLE, k_s, b_s).acc.shape == (2,
+                                                                       RESPONSE_FREQUENCIES_HZ.size)

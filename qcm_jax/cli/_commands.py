@@ -6,8 +6,6 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from qcm_jax.errors import input_errors
 from qcm_jax.cli._args import (
     PROG,
@@ -254,8 +252,12 @@ def _cmd_sweep(args) -> int:
         meta["command_name"] = "sweep"
         meta["failed_simulations"] = failed
         if not no_figures:
-            _sweep_figures(out, result, settings,
-                           criteria.safety_limit(scenario.vehicle.static_load))
+            from qcm_jax import plots
+
+            for name, fig in plots.sweep_figures(
+                    result, road_length=settings["road"]["length"],
+                    fdyn_limit=criteria.safety_limit(scenario.vehicle.static_load)):
+                files.save_figure(fig, out / name)
         serialize.write_json(out / "meta.json", meta)
         remove_checkpoint(checkpoint)  # finished: the outputs hold everything
     if not args.quiet and _writer():
@@ -308,42 +310,8 @@ def _sweep_resume(args, block_size: int | None) -> tuple[dict, bool, int]:
     return saved, bool(info.get("no_figures")) or args.no_figures, int(header["block_size"])
 
 
-def _sweep_figures(out, result, settings, fdyn_limit: float) -> None:
-    """fig6/fig7 curves (≤ 8 ξ values) and design-space maps (≥ 5 × 5 grids) per cell;
-    ``fdyn_limit``: the scenario's safety limit, N."""
-    from qcm_jax import io, plots
-    from qcm_jax.sweep import summarize
-
-    speeds, ks = result.coords["speed"], result.coords["road_k"]
-    fn, xi = result.coords["f_ns"], result.coords["xi"]
-    n_seed = len(result.coords["seed"])
-    for i, v in enumerate(speeds):
-        for j, k in enumerate(ks):
-            suffix = "" if len(speeds) * len(ks) == 1 else f"_v{v:g}_k{k:g}"
-            title = (f"K = {k:g}, v = {v:g} m/s, L = {settings['road']['length']:g} m, "
-                     f"{n_seed} road seed{'s' if n_seed > 1 else ''}")
-            stats = {m: summarize(result.values[m][i, j], axis=0)
-                     for m in ("acc_rms", "fdyn_rms")}
-            if len(xi) <= 8 and len(fn) >= 2:
-                for metric, name, fig_no in (("acc", "acc_rms", 6), ("fdyn", "fdyn_rms", 7)):
-                    band = n_seed > 1
-                    fig = plots.plot_metric_vs_fn(
-                        fn, xi, stats[name]["mean"].T,
-                        lo=stats[name]["p05"].T if band else None,
-                        hi=stats[name]["p95"].T if band else None,
-                        metric=metric, title=title, fdyn_limit=fdyn_limit,
-                    )
-                    label = "acc" if metric == "acc" else "fdyn"
-                    io.save_figure(fig, out / f"fig{fig_no}_{label}_vs_fn{suffix}.png")
-            if len(fn) >= 5 and len(xi) >= 5:
-                fig = plots.plot_design_maps(fn, xi, stats["acc_rms"]["mean"],
-                                             stats["fdyn_rms"]["mean"], fdyn_limit=fdyn_limit,
-                                             title=f"design space (seed mean): {title}")
-                io.save_figure(fig, out / f"design_maps{suffix}.png")
-
-
 def _cmd_wheel_load(args) -> int:
-    from qcm_jax import io, limits, plots, scenario as sc
+    from qcm_jax import files, limits, plots, scenario as sc
     from qcm_jax.simulate import trajectories, validate_scenario
     from qcm_jax.vehicle import validate_design
 
@@ -361,18 +329,18 @@ def _cmd_wheel_load(args) -> int:
         validate_scenario(scenario, k_s)
         p = _check_out_file(args.plot, args.force)
         seed = int(sc.road_seeds(settings)[0])
-    t, _h, y = trajectories(scenario, k_s, b_s, [seed], dtype=dtype)
-    title = (f"f_ns = {fn[0]:.3g} Hz, ξ_s = {xi[0]:.3g} (k_s = {k_s[0]:.0f} N/m, "
-             f"b_s = {b_s[0]:.0f} N·s/m); {_scenario_text(settings, scenario)}, seed {seed}")
-    io.save_figure(plots.plot_wheel_load(t, y[0, 0, :, 1], scenario.vehicle.static_load,
-                                         title=title), p)
+    t, _h, y = trajectories(scenario, k_s, b_s, [seed], dtype=dtype)  # y[..., 1]: F_dyn
+    title = (f"{plots.design_label(fn[0], xi[0], k_s[0], b_s[0])}; "
+             f"{_scenario_text(settings, scenario)}, seed {seed}")
+    files.save_figure(plots.plot_wheel_load(t, y[0, 0, :, 1], scenario.vehicle.static_load,
+                                            title=title), p)
     return 0
 
 
 def _cmd_response(args) -> int:
-    from qcm_jax import io, limits, plots, scenario as sc
-    from qcm_jax.vehicle import mode_frequencies_hz, transfer_functions, validate_design
-    from qcm_jax.weighting import wk_response
+    from qcm_jax import files, limits, plots, scenario as sc
+    from qcm_jax.spectral import frequency_responses
+    from qcm_jax.vehicle import validate_design
 
     settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN])
     with input_errors():
@@ -381,20 +349,9 @@ def _cmd_response(args) -> int:
         fn, xi, k_s, b_s = sc.design_grid(settings)
         validate_design(k_s, b_s)
         p = _check_out_file(args.plot, args.force)
-    f = np.logspace(-1, 2, 1200)
-    responses, modes = [], []
     weighted = settings["simulation"]["comfort"] == "weighted"
-    for i in range(len(k_s)):
-        h_acc, h_fdyn, _ = transfer_functions(scenario.vehicle, k_s[i], b_s[i], 2j * np.pi * f)
-        if weighted:
-            h_acc = h_acc * np.asarray(wk_response(f))
-        label = f"f_ns = {fn[i]:.3g} Hz, ξ_s = {xi[i]:.3g}"
-        responses.append((label, np.abs(h_acc), np.abs(h_fdyn)))
-        bounce, hop = mode_frequencies_hz(scenario.vehicle, k_s[i])
-        modes.append((label, float(bounce), float(hop)))
-    title = ("frequency response per unit road displacement"
-             + (" (z̈_s W_k-weighted)" if weighted else ""))
-    io.save_figure(plots.plot_frequency_response(f, responses, modes=modes, title=title), p)
+    responses = frequency_responses(scenario.vehicle, k_s, b_s, weighted=weighted)
+    files.save_figure(plots.plot_design_responses(responses, fn, xi, weighted=weighted), p)
     return 0
 
 

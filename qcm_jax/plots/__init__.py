@@ -18,20 +18,27 @@ Conventions shared by all figures:
 """
 
 from qcm_jax.plots._base import FDYN_LIMIT
-from qcm_jax.plots.roads import plot_roads, plot_road_psd
-from qcm_jax.plots.responses import plot_wheel_load, plot_frequency_response
-from qcm_jax.plots.sweeps import plot_metric_vs_fn, plot_design_map, plot_design_maps
+from qcm_jax.plots.roads import plot_roads, plot_road_psd, plot_road_sets, plot_road_set_psds
+from qcm_jax.plots.responses import (design_label, plot_wheel_load, plot_frequency_response,
+                                     plot_design_responses)
+from qcm_jax.plots.sweeps import (plot_metric_vs_fn, plot_design_map, plot_design_maps,
+                                  sweep_figures)
 from qcm_jax.plots.fronts import plot_pareto, plot_history, plot_scaling
 
 __all__ = [
     "FDYN_LIMIT",
     "plot_roads",
     "plot_road_psd",
+    "plot_road_sets",
+    "plot_road_set_psds",
+    "design_label",
     "plot_wheel_load",
     "plot_frequency_response",
+    "plot_design_responses",
     "plot_metric_vs_fn",
     "plot_design_map",
     "plot_design_maps",
+    "sweep_figures",
     "plot_pareto",
     "plot_history",
     "plot_scaling",

@@ -24,7 +24,17 @@ from qcm_jax.plots._base import (
     _outside_legend,
 )
 
-__all__ = ['plot_wheel_load', 'plot_frequency_response']
+__all__ = ['design_label', 'plot_wheel_load', 'plot_frequency_response', 'plot_design_responses']
+
+
+def design_label(fn_hz: float, xi: float, k_s: float | None = None,
+                 b_s: float | None = None) -> str:
+    """One design as the figures name it, ``"f_ns = 1.2 Hz, ξ_s = 0.25"``, followed by
+    ``" (k_s = … N/m, b_s = … N·s/m)"`` when ``k_s`` and ``b_s`` are given."""
+    text = f"f_ns = {fn_hz:.3g} Hz, ξ_s = {xi:.3g}"
+    if k_s is not None and b_s is not None:
+        text += f" (k_s = {k_s:.0f} N/m, b_s = {b_s:.0f} N·s/m)"
+    return text
 
 
 def plot_wheel_load(t_s, fdyn_n, f_static_n: float, *, title: str = "") -> Figure:
@@ -172,6 +182,20 @@ def plot_frequency_response(freq_hz, responses, *, modes=None, title: str = "") 
     return fig
 
 
-# --------------------------------------------------------------------------------------------
-# Sweeps over natural frequency (§3.1)
-# --------------------------------------------------------------------------------------------
+def plot_design_responses(responses, fn_hz, xi, *, weighted: bool = False) -> Figure:
+    """:func:`plot_frequency_response` of designs, each labelled by its f_ns and ξ_s.
+
+    Args:
+        responses: :func:`qcm_jax.spectral.frequency_responses`' result (``frequency_hz``,
+            ``acc`` and ``fdyn`` ``(n_designs, n_freq)``, ``modes_hz`` ``(n_designs, 2)``).
+        fn_hz, xi: ``(n_designs,)`` the designs' f_ns (Hz) and ξ_s, for the labels.
+        weighted: the acceleration is W_k-weighted (said in the title).
+    """
+    labels = [design_label(f, x) for f, x in zip(fn_hz, xi)]
+    curves = [(label, acc, fdyn) for label, acc, fdyn in zip(labels, responses.acc,
+                                                             responses.fdyn)]
+    modes = [(label, float(bounce), float(hop))
+             for label, (bounce, hop) in zip(labels, responses.modes_hz)]
+    title = ("frequency response per unit road displacement"
+             + (" (z̈_s W_k-weighted)" if weighted else ""))
+    return plot_frequency_response(responses.frequency_hz, curves, modes=modes, title=title)

@@ -23,7 +23,7 @@ from qcm_jax.plots._base import (
     _plain_log_ticks,
 )
 
-__all__ = ['plot_roads', 'plot_road_psd']
+__all__ = ['plot_roads', 'plot_road_psd', 'plot_road_sets', 'plot_road_set_psds']
 
 
 def plot_roads(profiles, *, title: str = "") -> Figure:
@@ -155,3 +155,21 @@ def plot_road_psd(entries, *, title: str = "") -> Figure:
 # --------------------------------------------------------------------------------------------
 # Wheel load (§2.1)
 # --------------------------------------------------------------------------------------------
+
+
+def _set_label(road_set) -> str:
+    seeds = road_set.seeds
+    return road_set.label if len(seeds) == 1 else f"{road_set.label}, seed {seeds[0]}"
+
+
+def plot_road_sets(sets, *, title: str = "") -> Figure:
+    """:func:`plot_roads` of :func:`qcm_jax.descriptors.road_sets`' roads: the first seed's
+    profile of each (its label names the seed when there are several)."""
+    return plot_roads([(_set_label(rs), rs.x, rs.heights[0]) for rs in sets], title=title)
+
+
+def plot_road_set_psds(sets, *, title: str = "") -> Figure:
+    """:func:`plot_road_psd` of :func:`qcm_jax.descriptors.road_sets`' roads: each set's
+    periodogram (averaged over its seeds) against its model's G_d(n0)."""
+    return plot_road_psd([(rs.label, rs.psd_n, rs.psd, rs.model_gd_n0) for rs in sets],
+                         title=title)

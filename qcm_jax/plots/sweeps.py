@@ -34,7 +34,7 @@ from qcm_jax.plots._base import (
     _outside_legend,
 )
 
-__all__ = ['plot_metric_vs_fn', 'plot_design_map', 'plot_design_maps']
+__all__ = ['plot_metric_vs_fn', 'plot_design_map', 'plot_design_maps', 'sweep_figures']
 
 
 def _comfort_levels(ax: Axes) -> list[float]:
@@ -407,3 +407,49 @@ def plot_design_maps(
 # --------------------------------------------------------------------------------------------
 # Pareto fronts and optimizer history (§3.2)
 # --------------------------------------------------------------------------------------------
+
+
+def sweep_figures(result, *, road_length: float, fdyn_limit: float, maps: bool = True):
+    """The figures of a sweep, one (speed, K) cell at a time, as the sweep command names them.
+
+    Per cell: Figs. 6–7 (``fig6_acc_vs_fn``, ``fig7_fdyn_vs_fn``: the seed mean against f_ns
+    per ξ_s, with the 5–95 % band over several seeds) when the grid has at most 8 ξ_s values
+    and at least 2 f_ns, and the design maps (``design_maps``: seed means) on grids of at
+    least 5 × 5 when ``maps``. A sweep of several cells adds ``_v{speed}_k{K}`` to each name.
+
+    Args:
+        result: a :class:`~qcm_jax.sweep.SweepResult`.
+        road_length: L in m (for the titles).
+        fdyn_limit: the scenario's safety limit, N (25 % of F_stat).
+        maps: draw the design maps.
+
+    Yields:
+        ``(file_name, Figure)``, one figure at a time (save it before asking for the next).
+    """
+    from qcm_jax.sweep import summarize  # the Monte Carlo statistics of a result
+
+    speeds, ks = result.coords["speed"], result.coords["road_k"]
+    fn, xi = result.coords["f_ns"], result.coords["xi"]
+    n_seed = len(result.coords["seed"])
+    band = n_seed > 1
+    for i, v in enumerate(speeds):
+        for j, k in enumerate(ks):
+            suffix = "" if len(speeds) * len(ks) == 1 else f"_v{v:g}_k{k:g}"
+            title = (f"K = {k:g}, v = {v:g} m/s, L = {road_length:g} m, "
+                     f"{n_seed} road seed{'s' if n_seed > 1 else ''}")
+            stats = {m: summarize(result.values[m][i, j], axis=0)
+                     for m in ("acc_rms", "fdyn_rms")}
+            if len(xi) <= 8 and len(fn) >= 2:
+                for metric, name, fig_no in (("acc", "acc_rms", 6), ("fdyn", "fdyn_rms", 7)):
+                    fig = plot_metric_vs_fn(
+                        fn, xi, stats[name]["mean"].T,
+                        lo=stats[name]["p05"].T if band else None,
+                        hi=stats[name]["p95"].T if band else None,
+                        metric=metric, title=title, fdyn_limit=fdyn_limit,
+                    )
+                    yield f"fig{fig_no}_{metric}_vs_fn{suffix}.png", fig
+            if maps and len(fn) >= 5 and len(xi) >= 5:
+                fig = plot_design_maps(fn, xi, stats["acc_rms"]["mean"],
+                                       stats["fdyn_rms"]["mean"], fdyn_limit=fdyn_limit,
+                                       title=f"design space (seed mean): {title}")
+                yield f"design_maps{suffix}.png", fig
