@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from qcm_jax import nsga2
+from qcm_jax.errors import InputError
 from qcm_jax.nsga2 import _problems as problems
 from qcm_jax.nsga2._algorithm import _run_chunk
 
@@ -171,6 +172,31 @@ def test_hypervolume_2d_matches_inclusion_exclusion():
     masked = nsga2.hypervolume_2d(jnp.asarray(points), ref, mask=jnp.array([True, True, False]))
     assert float(masked) == pytest.approx(brute_hypervolume(points[[0]], ref), rel=1e-6)
 
+
+
+@pytest.mark.parametrize("n_obj", [2, 3, 4])
+def test_hypervolume_of_any_dimension_matches_inclusion_exclusion(n_obj):
+    rng = np.random.default_rng(n_obj)
+    ref = np.linspace(1.1, 1.3, n_obj)
+    for _ in range(15):
+        n = rng.integers(1, 9)
+        points = np.round(rng.random((n, n_obj)) * 1.3, 1)  # ties, some outside the box
+        if n > 2:
+            points[1] = points[0]  # a duplicate
+        assert nsga2.hypervolume(points, ref) == pytest.approx(
+            brute_hypervolume(points, ref), rel=1e-12, abs=1e-14)
+    with_nan = np.concatenate([points, np.full((1, n_obj), np.nan)])
+    assert nsga2.hypervolume(with_nan, ref) == nsga2.hypervolume(points, ref)
+    assert nsga2.hypervolume(np.zeros((0, n_obj)), ref) == 0.0
+
+
+def test_hypervolume_rejects_bad_shapes_naming_the_argument():
+    with pytest.raises(InputError, match="^f must be an \\(n, m\\) array"):
+        nsga2.hypervolume(np.zeros(3), [1.0, 1.0, 1.0])
+    with pytest.raises(InputError, match="^ref_point must be 3 finite numbers"):
+        nsga2.hypervolume(np.zeros((4, 3)), [1.0, 1.0])
+    with pytest.raises(InputError, match="^ref_point"):
+        nsga2.hypervolume(np.zeros((4, 2)), [1.0, np.inf])
 
 def test_hypervolume_of_the_analytic_zdt_fronts():
     # Published values of the continuous fronts at (1.1, 1.1).
@@ -454,6 +480,8 @@ def one_dimensional(x):
         (dict(pareto_fraction=1.5), "pareto_fraction"),
         (dict(callback="print"), "callback"),
         (dict(dtype=np.int32), "dtype"),
+        (dict(refill_duplicates="yes"), "refill_duplicates"),
+        (dict(refill_duplicates=True, eliminate_duplicates=False), "refill_duplicates"),
     ],
 )
 def test_bad_input_raises_value_error_naming_the_argument(kwargs, name):
@@ -505,8 +533,9 @@ def test_unrolled_threefry_is_jax_threefry(seed):
     same(jax.random.key_data(jax.random.key(seed, impl=THREEFRY_UNROLLED)), data)
 
 
-@pytest.mark.parametrize("n", [1, 2, 7, 200, 1500])
+@pytest.mark.parametrize("n", [1, 2, 7, 200, 1500, 65536, 65537])
 def test_lexsort_equals_jnp_lexsort_with_ties_nan_and_signed_zeros(n):
+    """Radix passes up to RADIX_MAX (65,536) items, one multi-array sort above."""
     from qcm_jax.nsga2._order import lexsort
 
     rng = np.random.default_rng(n)
@@ -515,8 +544,18 @@ def test_lexsort_equals_jnp_lexsort_with_ties_nan_and_signed_zeros(n):
     b = rng.integers(0, 4, size=n).astype(np.int32)
     c = rng.normal(size=n).astype(np.float32)
     c[::3] = c[0]
-    for keys in [(a,), (c, b), (a, c), (c, a, b)]:
+    signed = rng.integers(-(2**31), 2**31, size=n).astype(np.int32)
+    signed[::4] = -7
+    unsigned = signed.view(np.uint32)
+    flags = rng.random(n) < 0.5
+    sets = [(c, a, b), (signed,), (unsigned, flags)]
+    if n < 65536:
+        sets += [(a,), (c, b), (a, c), (flags, c)]
+    for keys in sets:
         np.testing.assert_array_equal(lexsort(keys), jnp.lexsort(keys))
+    if jax.config.jax_enable_x64:
+        wide = rng.choice(values, size=n)
+        np.testing.assert_array_equal(lexsort((wide, b)), jnp.lexsort((wide, b)))
     rows = np.stack([a, c])
     np.testing.assert_array_equal(lexsort((rows, np.stack([b, b])), axis=1),
                                   jnp.lexsort((rows, np.stack([b, b])), axis=1))

@@ -111,6 +111,57 @@ def test_mating_pairs_two_distinct_parents():
         assert np.all(np.asarray(mate_1) != np.asarray(mate_2))
 
 
+def test_refill_equals_pymoo_infill_with_duplicate_elimination():
+    """Offspring that copy a parent or an earlier offspring are replaced as pymoo's
+    `InfillCriterion.do` replaces them (re-mating rounds, `DefaultDuplicateElimination`): the
+    mating rounds are handed out from the same spares, sibling pairs in order."""
+    from pymoo.core.duplicate import DefaultDuplicateElimination
+    from pymoo.core.infill import InfillCriterion
+
+    from qcm_jax.nsga2._algorithm import _refill
+
+    refill = jax.jit(_refill)
+    filled = []
+    n, n_var = 20, 3
+    for levels, seed in ((4, 0), (4, 1), (3, 2), (6, 3)):  # 3^3 points: too few to fill
+        rng = np.random.default_rng(seed)
+        x, children, spares = (rng.integers(0, levels, (n, n_var)).astype(np.float32)
+                               for _ in range(3))
+        sigma_children, sigma_spares = rng.random(n), rng.random(n)
+        rows, sigma, flags = (np.asarray(a) for a in refill(
+            jnp.asarray(x), jnp.asarray(children), jnp.asarray(sigma_children, jnp.float32),
+            jnp.asarray(spares), jnp.asarray(sigma_spares, jnp.float32)))
+        # pymoo's spares: batch k of matings lists both children of each mating, in order.
+        sibling = np.stack([spares[: n // 2], spares[n // 2:]], axis=1).reshape(n, n_var)
+        batches = [children]
+        handed = 0
+
+        class Rounds(InfillCriterion):
+            def _do(self, problem, pop, n_offsprings, **kwargs):
+                nonlocal handed
+                if not batches:  # later rounds: the next 2 ceil(n / 2) spares
+                    size = 2 * ((n_offsprings + 1) // 2)
+                    batches.append(sibling[handed:handed + size])
+                    handed += size
+                return Population.new("X", batches.pop().astype(float))
+
+        infill = Rounds(eliminate_duplicates=DefaultDuplicateElimination())
+        theirs = infill.do(None, Population.new("X", x.astype(float)), n).get("X")
+        unique = ~flags[n:]
+        np.testing.assert_array_equal(rows[unique], theirs, err_msg=f"levels {levels}")
+        assert np.all(unique[: len(theirs)]) and not np.any(unique[len(theirs):])
+        # The flags are those of the parents + offspring; each row keeps its own step.
+        np.testing.assert_array_equal(
+            flags, np.asarray(nsga2.duplicate_rows(jnp.asarray(np.concatenate([x, rows])))))
+        candidates = np.concatenate([children, sibling])
+        candidate_sigma = np.concatenate(
+            [sigma_children, np.stack([sigma_spares[: n // 2], sigma_spares[n // 2:]], 1).ravel()])
+        first_index = [np.flatnonzero(np.all(candidates == r, axis=1))[0] for r in rows[unique]]
+        np.testing.assert_allclose(sigma[unique], candidate_sigma[first_index], rtol=1e-6)
+        filled.append(int(unique.sum()))
+    assert filled[-1] == n and filled[2] < n  # one case fills every place, one cannot
+
+
 def test_dtlz_fronts_are_not_negative_in_float32_at_the_bounds():
     """cos(pi/2) is -4.4e-8 in float32: a point at x = 1 must still get f = 0, not f < 0."""
     x = jnp.asarray(np.array([[1.0] * 12, [0.0] * 12, [1.0, 0.0] + [0.3] * 10]), jnp.float32)
@@ -200,6 +251,19 @@ def test_suite_problems_equal_pymoo(name):
                                    atol=1e-4)
 
 
+
+def test_hypervolume_equals_moocore_with_three_objectives():
+    """`nsga2.hypervolume` (numpy, slicing f3) against moocore on sphere-like fronts with
+    dominated points, ties in f3 and points beyond the reference point."""
+    rng = np.random.default_rng(8)
+    for n in (1, 30, 300):
+        x = rng.random((n, 3))
+        f = x / np.linalg.norm(x, axis=1, keepdims=True) * rng.uniform(1.0, 1.3, (n, 1))
+        f[: n // 3, 2] = np.round(f[: n // 3, 2], 1)
+        for ref in ([1.1, 1.1, 1.1], [0.9, 1.2, 1.0]):
+            assert nsga2.hypervolume(f, ref) == pytest.approx(
+                moocore.hypervolume(f, ref=np.asarray(ref)), rel=1e-12, abs=1e-15)
+
 # ---------------------------------------------------------------------------------------------
 # Whole runs against pymoo's NSGA-II (the fast subset of `bench_nsga2.py --suite`)
 # ---------------------------------------------------------------------------------------------
@@ -232,6 +296,19 @@ def test_three_objectives_reach_pymoo(mutation):
     """DTLZ2 (the m > 2 path "Design studies" uses), 100 generations, 2 seeds."""
     ours, theirs = suite_hypervolumes("dtlz2", [0, 1], 100, mutation=mutation)
     assert np.mean(ours) >= 0.98 * np.mean(theirs)
+
+
+def test_three_objectives_with_a_constraint_reach_pymoo():
+    """C2-DTLZ2 (3 objectives, 1 constraint: the path of `optimize --objectives` with three
+    criteria), default mutation, 100 generations, 2 seeds: a feasible front, HV as pymoo's."""
+    ours, theirs = suite_hypervolumes("c2dtlz2", [0, 1], 100)
+    assert np.mean(ours) >= 0.98 * np.mean(theirs)
+    problem = problems.SUITE["c2dtlz2"]
+    result = nsga2.minimize(problem.objective, problem.lower, problem.upper, n_generations=30,
+                            constraints=problem.constraints, seed=2)
+    assert result.f.shape[1] == 3 and len(result.f) >= 20
+    assert np.all(result.violation == 0)
+    assert np.all(np.asarray(problem.constraints(jnp.asarray(result.x))) <= 0)
 
 
 @pytest.mark.slow

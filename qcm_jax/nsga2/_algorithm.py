@@ -71,6 +71,12 @@ class Options:
             `PM(prob=0.9)`, its NSGA-II default: a tenth of the offspring skip mutation).
         sigma_init: initial Gaussian step, as a fraction of each variable's range.
         eliminate_duplicates: place offspring identical to another individual last.
+        refill_duplicates: re-mate offspring that duplicate a parent or an earlier offspring,
+            as pymoo's NSGA-II does (`_refill`: a second batch of variation per generation,
+            evaluated only where it fills a place); None: on for "polynomial" (pymoo's
+            operators, so that mode is pymoo's algorithm), off for the others (their suite
+            results do not need it, and it costs ~15 % of a pop-100 generation). Needs
+            eliminate_duplicates.
     """
 
     mutation: str = DEFAULT_MUTATION
@@ -82,6 +88,16 @@ class Options:
     mutation_individual_prob: float = 0.9
     sigma_init: float = 0.1
     eliminate_duplicates: bool = True
+    refill_duplicates: bool | None = None
+
+    @property
+    def refills(self) -> bool:
+        """Whether duplicates are re-mated (`refill_duplicates` resolved)."""
+        if not self.eliminate_duplicates:
+            return False
+        if self.refill_duplicates is None:
+            return self.mutation == "polynomial"
+        return bool(self.refill_duplicates)
 
 
 class State(NamedTuple):
@@ -221,14 +237,26 @@ class _Draws(NamedTuple):
     next_key: jax.Array  # (2,) the next generation's key
     sigma_key: jax.Array  # (2,) self-adaptive step sizes
     bits: jax.Array  # (n_words,) uint32
-    noise: jax.Array  # (pop, n_var) N(0, 1) from evosax, or (0,) for polynomial mutation
+    noise: jax.Array  # (n_batches * pop, n_var) N(0, 1) from evosax, or (0,) for PM alone
 
 
-def _bit_sizes(pop_size, n_var):
-    """Uniform words of one generation: tournament (two permutations and the tie coins),
-    mating, SBX, mutation (and first sample), which offspring mutate, survival ties."""
+def _batches(options) -> int:
+    """Batches of offspring bred per generation: 2 when duplicates are re-mated (pymoo)."""
+    return 2 if options.refills else 1
+
+
+def _breeding_bit_sizes(pop_size, n_var):
+    """Uniform words of one batch of N offspring: tournament (two permutations and the tie
+    coins), mating, SBX, mutation (and the first sample), which offspring mutate."""
     half = pop_size // 2
-    return (3 * pop_size, half, half * n_var, pop_size * n_var, pop_size, 2 * pop_size)
+    return (3 * pop_size, half, half * n_var, pop_size * n_var, pop_size)
+
+
+def _bit_sizes(pop_size, n_var, options):
+    """Uniform words of one generation: the first batch, the survival ties, then the second
+    batch when duplicates are re-mated (last, so the others' words do not depend on it)."""
+    batch = _breeding_bit_sizes(pop_size, n_var)
+    return batch + (2 * pop_size,) + batch * (_batches(options) - 1)
 
 
 def _wrap(key_data):
@@ -239,25 +267,33 @@ def _wrap(key_data):
 def _draws(keys, pop_size, n_var, options) -> _Draws:
     """A generation's randomness from its (next, bits, normal, sigma) raw keys, (4, 2)."""
     # All uniform words of a generation in one draw.
-    bits = jax.random.bits(_wrap(keys[1]), (sum(_bit_sizes(pop_size, n_var)),), jnp.uint32)
+    n_words = sum(_bit_sizes(pop_size, n_var, options))
+    bits = jax.random.bits(_wrap(keys[1]), (n_words,), jnp.uint32)
     if options.mutation == "polynomial":
         noise = jnp.zeros((0,), jnp.float32)
     else:
-        noise = gaussian_noise(_wrap(keys[2]), (pop_size, n_var))
+        noise = gaussian_noise(_wrap(keys[2]), (_batches(options) * pop_size, n_var))
     return _Draws(keys[0], keys[3], bits, noise)
 
 
-def _step(state, args, draws: _Draws, *, objective, constraints, options):
-    """One generation, with its randomness `draws` drawn ahead (see `_chunk_draws`)."""
+def _breed(state, bits, noise, key_sigma, options):
+    """N offspring of the population: tournaments, SBX, mutation (pymoo's Mating._do).
+
+    Args:
+        state: the parents.
+        bits: the batch's uint32 words, `_breeding_bit_sizes` of them.
+        noise: (N, n_var) N(0, 1) for the Gaussian mutations (unused by PM).
+        key_sigma: PRNG key of the self-adaptive steps.
+
+    Returns:
+        (children (N, n_var), their Gaussian steps (N,), the mutation words (N, n_var) uint32,
+        which also draw generation 0's sample).
+    """
     pop_size, n_var = state.x.shape
     half = pop_size // 2
-    key_sigma = _wrap(draws.sigma_key)
-    sizes = _bit_sizes(pop_size, n_var)
-    bits = draws.bits
-    bits_select, bits_mating, bits_cross, bits_mutate, bits_individual, bits_ties = jnp.split(
-        bits, np.cumsum(sizes)[:-1].tolist()
+    bits_select, bits_mating, bits_cross, bits_mutate, bits_individual = jnp.split(
+        bits, np.cumsum(_breeding_bit_sizes(pop_size, n_var))[:-1].tolist()
     )
-
     winners = tournament_from_bits(
         bits_select.reshape(3, pop_size), state.f, state.violation, state.crowding
     )
@@ -273,25 +309,21 @@ def _step(state, args, draws: _Draws, *, objective, constraints, options):
         eta=options.crossover_eta,
     )
     crossed = jnp.concatenate([child_1, child_2])
-    children = crossed
     bits_mutate = bits_mutate.reshape(pop_size, n_var)
-    # Generation -1 -> 0 (inside `init`): the "offspring" are the uniform initial sample and
-    # the placeholder parents (NaN objectives) all lose the survival.
-    first = state.generation < 0
     sigma_children = jnp.concatenate([state.sigma[mate_1], state.sigma[mate_2]])
     if options.mutation == "gaussian_self_adaptive":
         sigma_mates = jnp.concatenate([state.sigma[mate_2], state.sigma[mate_1]])
         sigma_children = self_adapted_sigma(
             key_sigma, sigma_children, sigma_mates, tau=1.0 / np.sqrt(n_var)
         )
-    if options.mutation != "gaussian_one_fifth" and options.mutation != "gaussian_self_adaptive":
+    if options.mutation in ("polynomial", "mixed"):
         polynomial = polynomial_from_bits(
             bits_mutate, crossed, state.lower, state.upper, eta=options.mutation_eta,
             prob_var=options.mutation_prob,
         )
     if options.mutation != "polynomial":
         gaussian = gaussian_from_bits(
-            draws.noise, bits_mutate, crossed, sigma_children, state.lower, state.upper,
+            noise, bits_mutate, crossed, sigma_children, state.lower, state.upper,
             prob_var=options.mutation_prob,
         )
     if options.mutation == "polynomial":
@@ -305,11 +337,84 @@ def _step(state, args, draws: _Draws, *, objective, constraints, options):
     # pymoo's Mutation.do: an offspring keeps its mutation with probability `prob` (0.9).
     mutated = uniform_from_bits(bits_individual, state.x.dtype) < options.mutation_individual_prob
     children = jnp.where(mutated[:, None], children, crossed)
-    sample = state.lower + uniform_from_bits(bits_mutate, state.x.dtype) * (
-        state.upper - state.lower
+    return children, sigma_children, bits_mutate
+
+
+def _refill(x, children, sigma_children, spares, sigma_spares):
+    """pymoo's re-mating of duplicates (`InfillCriterion.do`), with one batch of spares.
+
+    pymoo breeds again, up to 100 times, until it has N offspring that differ from every
+    parent and from each other. Here the first batch's offspring that duplicate a parent or
+    an earlier offspring give their places to the first unique `spares` (a second batch bred
+    the same way, taken sibling by sibling as pymoo takes its smaller batches), in order:
+    offspring = (the unique first-batch ones, then the unique spares)[:N]. Places that even
+    the spares cannot fill (more than about half the offspring copies) keep duplicates.
+
+    Args:
+        x: (N, n_var) parents; children, spares: (N, n_var); sigma_*: (N,) their steps.
+
+    Returns:
+        (children (N, n_var), their steps (N,), (2N,) bool duplicate flags of
+        parents + children, as `duplicate_rows` of their concatenation).
+    """
+    pop_size = x.shape[0]
+    # Sibling by sibling: pymoo's batch of k matings lists its 2k children, and its last
+    # batch is cut after the places left; interleaved, the spares' prefixes are those batches.
+    spares = jnp.stack(jnp.split(spares, 2), axis=1).reshape(spares.shape)
+    sigma_spares = jnp.stack(jnp.split(sigma_spares, 2), axis=1).reshape(-1)
+    duplicate = duplicate_rows(jnp.concatenate([x, children, spares]))
+    unique = ~duplicate[pop_size:]
+    # Stable partition of the 2N candidates: unique ones first, in order.
+    n_unique = jnp.sum(unique, dtype=jnp.int32)
+    destination = jnp.where(
+        unique,
+        jnp.cumsum(unique, dtype=jnp.int32) - 1,
+        n_unique + jnp.cumsum(~unique, dtype=jnp.int32) - 1,
     )
-    children = jnp.where(first, sample, children)
-    sigma_children = jnp.where(first, state.sigma, sigma_children)
+    source = jnp.zeros(2 * pop_size, jnp.int32).at[destination].set(
+        jnp.arange(2 * pop_size, dtype=jnp.int32)
+    )[:pop_size]
+    candidates = jnp.concatenate([children, spares])
+    sigma_candidates = jnp.concatenate([sigma_children, sigma_spares])
+    flags = jnp.concatenate([duplicate[:pop_size], ~unique[source]])
+    return candidates[source], sigma_candidates[source], flags
+
+
+def _step(state, args, draws: _Draws, *, objective, constraints, options):
+    """One generation, with its randomness `draws` drawn ahead (see `_chunk_draws`)."""
+    pop_size, n_var = state.x.shape
+    key_sigma = _wrap(draws.sigma_key)
+    n_batch = sum(_breeding_bit_sizes(pop_size, n_var))
+    bits_first = draws.bits[:n_batch]
+    bits_ties = draws.bits[n_batch:n_batch + 2 * pop_size]
+    noise_first = draws.noise[:pop_size] if draws.noise.size else draws.noise
+    children, sigma_children, bits_mutate = _breed(
+        state, bits_first, noise_first, key_sigma, options
+    )
+    # Generation -1 -> 0 (inside `init`): the "offspring" are the uniform initial sample and
+    # the placeholder parents (NaN objectives) all lose the survival.
+    first = state.generation < 0
+
+    def or_sample(children, sigma_children, bits_mutate):
+        sample = state.lower + uniform_from_bits(bits_mutate, state.x.dtype) * (
+            state.upper - state.lower
+        )
+        return jnp.where(first, sample, children), jnp.where(first, state.sigma, sigma_children)
+
+    children, sigma_children = or_sample(children, sigma_children, bits_mutate)
+    if options.refills:
+        spares, sigma_spares, bits_mutate_spares = _breed(
+            state,
+            draws.bits[n_batch + 2 * pop_size:],
+            draws.noise[pop_size:] if draws.noise.size else draws.noise,
+            jax.random.fold_in(key_sigma, 1),
+            options,
+        )
+        # In generation 0 the spares are a second sample (pymoo re-samples duplicates too).
+        spares, sigma_spares = or_sample(spares, sigma_spares, bits_mutate_spares)
+        children, sigma_children, duplicate = _refill(
+            state.x, children, sigma_children, spares, sigma_spares
+        )
     f_children, violation_children = _evaluate(children, objective, constraints, args)
     ref_point = jnp.where(
         first & jnp.any(jnp.isnan(state.ref_point)),
@@ -322,7 +427,9 @@ def _step(state, args, draws: _Draws, *, objective, constraints, options):
     f_all = jnp.concatenate([state.f, f_children])
     violation_all = jnp.concatenate([state.violation, violation_children])
     sigma_all = jnp.concatenate([state.sigma, sigma_children])
-    if options.eliminate_duplicates:
+    if options.refills:
+        excluded = duplicate
+    elif options.eliminate_duplicates:
         excluded = duplicate_rows(x_all)
     else:
         excluded = jnp.zeros(2 * pop_size, bool)

@@ -1,13 +1,19 @@
-"""Quality indicators of a Pareto-front approximation: exact 2-D hypervolume and spread."""
+"""Quality indicators of a Pareto-front approximation: exact hypervolume and spread.
+
+`hypervolume_2d` runs under jit (NSGA-II's per-generation indicator); `hypervolume` is exact
+for any number of objectives, in numpy, for use outside jit (e.g. three objectives).
+"""
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
+from ..errors import InputError
 from ._order import lexsort
 
-__all__ = ["hypervolume_2d", "spread"]
+__all__ = ["hypervolume", "hypervolume_2d", "spread"]
 
 
 def hypervolume_2d(
@@ -87,3 +93,56 @@ def spread(f: jax.Array, mask: jax.Array, *, presorted: bool = False) -> jax.Arr
     deviation = jnp.sum(jnp.where(gap_valid, jnp.abs(gaps - mean_gap), 0.0))
     ok = (count >= 3) & (mean_gap > 0)
     return jnp.where(ok, deviation / jnp.where(ok, n_gaps_safe * mean_gap, 1.0), 0.0)
+
+
+def _area_2d(f: np.ndarray, ref: np.ndarray) -> float:
+    """Area dominated by (n, 2) points that all lie strictly below `ref` (2,)."""
+    f = f[np.lexsort((f[:, 1], f[:, 0]))]
+    staircase = np.minimum.accumulate(f[:, 1])
+    previous = np.concatenate([ref[1:], staircase[:-1]])
+    return float(np.sum((ref[0] - f[:, 0]) * (previous - staircase)))
+
+
+def _slices(f: np.ndarray, ref: np.ndarray) -> float:
+    """Hypervolume by slicing the last objective (HSO, While et al. 2006): between consecutive
+    values of f_m, the points at or below the slice span a constant (m-1)-D volume."""
+    if f.shape[1] == 2:
+        return _area_2d(f, ref)
+    f = f[np.argsort(f[:, -1], kind="stable")]
+    heights = np.diff(np.append(f[:, -1], ref[-1]))
+    volume = 0.0
+    for k in np.flatnonzero(heights > 0):
+        volume += _slices(f[: k + 1, :-1], ref[:-1]) * heights[k]
+    return volume
+
+
+def hypervolume(f, ref_point) -> float:
+    """Exact hypervolume (Lebesgue measure) dominated by `f` and bounded by `ref_point`.
+
+    Any number of objectives >= 2, minimized; numpy in float64, not jittable. Points that do
+    not strictly dominate the reference point, and rows with a NaN, add nothing. Two
+    objectives: O(n log n); three: O(n^2 log n) by slicing f3 (0.25 s for 1,000 points);
+    m objectives: O(n^(m-1) log n), meant for m <= 4 and a few hundred points.
+
+    Args:
+        f: (n, m) objective values (a final front, e.g. `Result.f`).
+        ref_point: (m,) reference point, in the objectives' units.
+
+    Returns:
+        The hypervolume, in the product of the objectives' units.
+
+    Raises:
+        InputError: f not (n, m) with m >= 2, or ref_point not m finite numbers.
+    """
+    f = np.asarray(f, np.float64)
+    if f.ndim != 2 or f.shape[1] < 2:
+        raise InputError(f"f must be an (n, m) array with m >= 2 objectives, got shape {f.shape}")
+    ref = np.asarray(ref_point, np.float64)
+    if ref.shape != (f.shape[1],) or not np.all(np.isfinite(ref)):
+        raise InputError(
+            f"ref_point must be {f.shape[1]} finite numbers (one per objective), got {ref_point!r}"
+        )
+    f = f[np.all(f < ref, axis=1)]  # NaN compares False
+    if len(f) == 0:
+        return 0.0
+    return _slices(f, ref)

@@ -92,7 +92,7 @@ def _check_output(name, shape_dtype, pop_size, what):
 
 def _validate(
     objective, lower, upper, pop_size, n_generations, seed, constraints, mutation,
-    pareto_fraction, ref_point, callback, args, dtype,
+    pareto_fraction, ref_point, callback, args, dtype, refill_duplicates, eliminate_duplicates,
 ):
     try:
         dtype = np.dtype(dtype)
@@ -113,6 +113,12 @@ def _validate(
         raise ValueError(f"pop_size must be even (SBX makes children in pairs), got {pop_size}")
     n_generations = _check_int("n_generations", n_generations, 1)
     seed = _check_int("seed", seed, 0)
+    if refill_duplicates not in (None, True, False):
+        raise ValueError(
+            f"refill_duplicates must be None, True or False, got {refill_duplicates!r}"
+        )
+    if refill_duplicates and not eliminate_duplicates:
+        raise ValueError("refill_duplicates=True needs eliminate_duplicates=True, got False")
     if mutation not in MUTATIONS:
         raise ValueError(f"mutation must be one of {MUTATIONS}, got {mutation!r}")
     if pareto_fraction is not None and not (0.0 < float(pareto_fraction) <= 1.0):
@@ -200,6 +206,7 @@ def minimize(
     sigma_init: float = 0.1,
     eliminate_duplicates: bool = True,
     dtype: Any = jnp.float32,
+    refill_duplicates: bool | None = None,
 ) -> Result:
     """Minimize several objectives over a box with NSGA-II (Deb et al. 2002).
 
@@ -238,6 +245,8 @@ def minimize(
         sigma_init: initial Gaussian step as a fraction of each variable's range.
         eliminate_duplicates: place offspring identical (in x) to another individual last.
         dtype: float32 (default, whatever jax_enable_x64 says) or float64 (needs x64).
+        refill_duplicates: breed again for offspring identical to a parent or an earlier
+            offspring, as pymoo does (see `Options`); None: on for "polynomial" only.
 
     Returns:
         `Result(x, f, violation, history, state)`; x, f are the final first front without
@@ -248,7 +257,8 @@ def minimize(
     """
     pop_size, n_generations, seed, lower_np, upper_np, dtype, n_obj = _validate(
         objective, lower, upper, pop_size, n_generations, seed, constraints, mutation,
-        pareto_fraction, ref_point, callback, args, dtype,
+        pareto_fraction, ref_point, callback, args, dtype, refill_duplicates,
+        eliminate_duplicates,
     )
     options = Options(
         mutation=mutation,
@@ -260,6 +270,7 @@ def minimize(
         mutation_individual_prob=float(mutation_individual_prob),
         sigma_init=float(sigma_init),
         eliminate_duplicates=bool(eliminate_duplicates),
+        refill_duplicates=None if refill_duplicates is None else bool(refill_duplicates),
     )
     args = tuple(args)
     statics = dict(objective=objective, constraints=constraints, options=options)

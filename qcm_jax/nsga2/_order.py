@@ -1,13 +1,18 @@
 """Stable sorting for NSGA-II, shaped for XLA:CPU.
 
-A generation sorts about seven times, and at small populations those sorts are most of its
-cost: XLA:CPU calls a compiled comparator for every comparison, ~25-50 µs per sort of 200
-floats. Two things make a comparison cheaper, and neither changes the order:
+A generation sorts about seven times, and those sorts were most of its cost: XLA:CPU sorts
+several arrays together (keys and an index) by calling a compiled comparator for every
+comparison, ~20-50 µs per sort of 200 items and ~1-3 ms per sort of 2,000, while a sort of a
+single uint32 array takes its fast built-in path (~3 µs and ~35 µs). So every sort here is a
+sort of one uint32 array:
 
-* integer keys: a float maps to an int32 of the same order (the total order `jnp.sort` uses:
-  -0.0 equals 0.0, every NaN equal and after +inf), so the comparator compares integers;
-* one word per item: for N <= 1024, a key's top bits and the index share one uint32, and a
-  single-array sort needs no payload (used where keys are random bits: ties are harmless).
+* `lexsort`: an LSD radix sort whose digit sorts are XLA's: each pass sorts
+  (16-bit digit << 16 | position) words, whose low half then says where each item came from.
+  Two passes per 32-bit key, from the last digit of the least significant key up; exactly
+  `jnp.lexsort` (stable, the total order `jnp.sort` uses for floats: -0.0 equals 0.0, every
+  NaN equal and after +inf) for up to 65,536 items (above that, one multi-array sort);
+* `argsort_bits`, for random keys: for N <= 1024, a key's top bits and the index share one
+  uint32, one pass (ties between equal top bits kept in index order, harmless for random keys).
 
 Several independent sorts of the same length also share one call, sorting the rows of a
 (k, N) array.
@@ -19,10 +24,12 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-__all__ = ["lexsort", "argsort_bits", "PACKED_MAX"]
+__all__ = ["lexsort", "argsort_bits", "PACKED_MAX", "RADIX_MAX"]
 
 # Up to this many items per row, `argsort_bits` packs key and index into one word.
 PACKED_MAX = 1024
+# Up to this many items per row, sorts run as radix passes of 16-bit digits and positions.
+RADIX_MAX = 1 << 16
 
 
 def _sortable(key: jax.Array) -> jax.Array:
@@ -37,11 +44,39 @@ def _sortable(key: jax.Array) -> jax.Array:
     return jnp.where(bits < 0, bits ^ jnp.iinfo(signed).max, bits)
 
 
+def _unsigned(key: jax.Array) -> jax.Array:
+    """uint32 (or uint64 for 64-bit keys) with the order of `key` (floats as `_sortable`)."""
+    key = _sortable(key)
+    if key.dtype == jnp.bool_:
+        return key.astype(jnp.uint32)
+    if jnp.issubdtype(key.dtype, jnp.unsignedinteger):
+        return key.astype(jnp.uint64 if key.dtype.itemsize == 8 else jnp.uint32)
+    if key.dtype.itemsize == 8:
+        return lax.bitcast_convert_type(key, jnp.uint64) ^ jnp.uint64(1 << 63)
+    key = key.astype(jnp.int32)
+    return lax.bitcast_convert_type(key, jnp.uint32) ^ jnp.uint32(1 << 31)
+
+
+def _radix_lexsort(keys, axis: int) -> jax.Array:
+    """`lexsort` for at most RADIX_MAX items along `axis`: 16-bit digit passes (see above)."""
+    keys = [jnp.moveaxis(_unsigned(k), axis, -1) for k in keys]
+    shape = keys[0].shape
+    position = lax.broadcasted_iota(jnp.uint32, shape, len(shape) - 1)
+    order = position.astype(jnp.int32)
+    for key in keys:  # least significant first, as jnp.lexsort
+        for shift in range(0, 8 * key.dtype.itemsize, 16):
+            digit = (jnp.take_along_axis(key, order, axis=-1) >> shift) & 0xFFFF
+            word = (digit.astype(jnp.uint32) << 16) | position
+            moved = (lax.sort(word, dimension=len(shape) - 1) & 0xFFFF).astype(jnp.int32)
+            order = jnp.take_along_axis(order, moved, axis=-1)
+    return jnp.moveaxis(order, -1, axis)
+
+
 def lexsort(keys, axis: int = -1) -> jax.Array:
     """`jnp.lexsort(keys, axis)`, exactly (the last key is the primary one, stable), faster.
 
     Args:
-        keys: sequence of arrays of one shape; floats and integers may be mixed.
+        keys: sequence of arrays of one shape; floats, integers and bools may be mixed.
         axis: the axis to sort along.
 
     Returns:
@@ -49,6 +84,8 @@ def lexsort(keys, axis: int = -1) -> jax.Array:
     """
     keys = [jnp.asarray(k) for k in keys]
     axis = axis % keys[0].ndim
+    if keys[0].shape[axis] <= RADIX_MAX:
+        return _radix_lexsort(keys, axis)
     index = lax.broadcasted_iota(jnp.int32, keys[0].shape, axis)
     operands = [_sortable(k) for k in reversed(keys)] + [index]
     return lax.sort(operands, dimension=axis, num_keys=len(keys), is_stable=True)[-1]
@@ -60,14 +97,14 @@ def argsort_bits(keys: jax.Array) -> jax.Array:
     For N <= PACKED_MAX the key's top 32 - ceil(log2 N) bits and the index share one uint32:
     the order is that of the truncated keys, ties (~N**2 / 2**23 likely per draw at N = 200,
     instead of ~N**2 / 2**33) kept in index order. For random keys both give a uniformly
-    random permutation up to those ties; for hashes, a collision is only more likely.
+    random permutation up to those ties; for hashes, a collision is only more likely. Above
+    PACKED_MAX, the exact stable argsort (`lexsort`, two passes).
     """
     n = keys.shape[-1]
+    if n > PACKED_MAX:
+        return lexsort((keys,))
     index = lax.broadcasted_iota(jnp.uint32, keys.shape, keys.ndim - 1)
-    if n <= PACKED_MAX:
-        shift = max(1, (n - 1).bit_length())
-        packed = ((keys >> shift) << shift) | index
-        order = lax.sort(packed, dimension=keys.ndim - 1) & jnp.uint32((1 << shift) - 1)
-        return order.astype(jnp.int32)
-    _, order = lax.sort((keys, index), dimension=keys.ndim - 1, num_keys=1)
+    shift = max(1, (n - 1).bit_length())
+    packed = ((keys >> shift) << shift) | index
+    order = lax.sort(packed, dimension=keys.ndim - 1) & jnp.uint32((1 << shift) - 1)
     return order.astype(jnp.int32)

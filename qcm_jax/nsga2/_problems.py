@@ -1,5 +1,6 @@
 """Test problems with known Pareto fronts: ZDT1-4, ZDT6 (Zitzler, Deb & Thiele 2000), DTLZ1-4
-(Deb, Thiele, Laumanns & Zitzler 2002) and the constrained SRN, BNH, TNK and OSY.
+(Deb, Thiele, Laumanns & Zitzler 2002), C2-DTLZ2 (Jain & Deb 2014) and the constrained SRN,
+BNH, TNK and OSY.
 
 Each objective maps (pop, n_var) to (pop, n_obj); each `*_constraints` to (pop, n_con), g <= 0
 feasible. The formulas (constraint scaling included) are pymoo 0.6's, so that a violation
@@ -36,6 +37,7 @@ __all__ = [
     "dtlz2",
     "dtlz3",
     "dtlz4",
+    "c2dtlz2_constraints",
     "bnh",
     "bnh_constraints",
     "BNH_LOWER",
@@ -225,6 +227,17 @@ def dtlz4(x: jax.Array, n_obj: int = 3, alpha: float = 100.0) -> jax.Array:
     return _dtlz_sphere(x, jnp.sum((x[:, n_obj - 1 :] - 0.5) ** 2, axis=1), n_obj, alpha)
 
 
+def c2dtlz2_constraints(x: jax.Array, n_obj: int = 3, radius: float = 0.4) -> jax.Array:
+    """C2-DTLZ2 (Jain & Deb 2014): DTLZ2's front is feasible only within `radius` of one of
+    its M corners or of its centre (1, ..., 1)/sqrt(M); (pop, 1), as pymoo's `constraint_c2`
+    (radius 0.4 for 3 objectives)."""
+    f = dtlz2(x, n_obj)
+    total = jnp.sum(f**2, axis=1)
+    near_corner = jnp.min((f - 1.0) ** 2 + (total[:, None] - f**2), axis=1) - radius**2
+    near_centre = jnp.sum((f - 1.0 / np.sqrt(n_obj)) ** 2, axis=1) - radius**2
+    return jnp.minimum(near_corner, near_centre)[:, None]
+
+
 BNH_LOWER = np.array([0.0, 0.0])
 BNH_UPPER = np.array([5.0, 3.0])
 
@@ -328,6 +341,8 @@ def _suite() -> dict[str, SuiteProblem]:
         "dtlz2": SuiteProblem(dtlz2, None, *unit(12), 250, three, "dtlz2", {"n_var": 12}),
         "dtlz3": SuiteProblem(dtlz3, None, *unit(12), 1000, three, "dtlz3", {"n_var": 12}),
         "dtlz4": SuiteProblem(dtlz4, None, *unit(12), 250, three, "dtlz4", {"n_var": 12}),
+        "c2dtlz2": SuiteProblem(dtlz2, c2dtlz2_constraints, *unit(12), 250, three, "c2dtlz2",
+                                {"n_var": 12}),
         "srn": SuiteProblem(srn, srn_constraints, SRN_LOWER, SRN_UPPER, 200, (245.0, 25.0),
                             "srn", {}),
         "bnh": SuiteProblem(bnh, bnh_constraints, BNH_LOWER, BNH_UPPER, 200, (150.0, 55.0),
@@ -339,5 +354,6 @@ def _suite() -> dict[str, SuiteProblem]:
     }
 
 
-# The peer suite: ZDT1-4, ZDT6, DTLZ1-4 with 3 objectives and four constrained problems.
+# The peer suite: ZDT1-4, ZDT6, DTLZ1-4 with 3 objectives, C2-DTLZ2 (3 objectives, one
+# constraint) and the constrained SRN, BNH, TNK and OSY.
 SUITE: dict[str, SuiteProblem] = _suite()

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from ._order import PACKED_MAX, argsort_bits, lexsort
+from ._order import argsort_bits, lexsort
 
 __all__ = ["binary_tournament", "mating_pairs", "duplicate_rows", "survivors"]
 
@@ -84,20 +84,16 @@ def mating_pairs(winners: jax.Array) -> tuple[jax.Array, jax.Array]:
     return winners[0::2], winners[1::2]
 
 
-def _row_hashes(x: jax.Array, count: int = 2) -> list[jax.Array]:
-    """`count` (1 or 2) 32-bit hashes of each row's bit pattern; integer sums are exact."""
+def _row_hash(x: jax.Array) -> jax.Array:
+    """A 32-bit hash of each row's bit pattern, (N,) uint32; integer sums are exact."""
     bits = lax.bitcast_convert_type(x, jnp.uint32 if x.dtype.itemsize == 4 else jnp.uint64)
     if bits.dtype == jnp.uint64:
         bits = (bits ^ (bits >> 32)).astype(jnp.uint32)
-    n_var = x.shape[1]
-    column = jnp.arange(n_var, dtype=jnp.uint32)
-    hashes = []
-    for salt in (jnp.uint32(0x9E3779B9), jnp.uint32(0x85EBCA6B))[:count]:
-        h = bits ^ (column * salt)
-        h = (h ^ (h >> 16)) * jnp.uint32(0x7FEB352D)
-        h = (h ^ (h >> 15)) * jnp.uint32(0x846CA68B)
-        hashes.append(jnp.sum(h ^ (h >> 16), axis=1, dtype=jnp.uint32))
-    return hashes
+    column = jnp.arange(x.shape[1], dtype=jnp.uint32)
+    h = bits ^ (column * jnp.uint32(0x9E3779B9))
+    h = (h ^ (h >> 16)) * jnp.uint32(0x7FEB352D)
+    h = (h ^ (h >> 15)) * jnp.uint32(0x846CA68B)
+    return jnp.sum(h ^ (h >> 16), axis=1, dtype=jnp.uint32)
 
 
 def duplicate_rows(x: jax.Array) -> jax.Array:
@@ -109,11 +105,9 @@ def duplicate_rows(x: jax.Array) -> jax.Array:
     miss a duplicate, never invent one. O(N log N) instead of an n_var-key sort.
     """
     n = x.shape[0]
-    if n <= PACKED_MAX:
-        order = argsort_bits(_row_hashes(x, 1)[0])
-    else:
-        hash_1, hash_2 = _row_hashes(x)
-        _, _, order = lax.sort((hash_1, hash_2, jnp.arange(n)), num_keys=2, is_stable=True)
+    # A stable order of the hash: its top bits and the index in one word up to PACKED_MAX
+    # rows, the whole 32 bits (two radix passes) above.
+    order = argsort_bits(_row_hash(x))
     x_sorted = x[order]
     equal_prev = jnp.concatenate(
         [jnp.zeros(1, bool), jnp.all(x_sorted[1:] == x_sorted[:-1], axis=1)]
