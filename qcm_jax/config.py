@@ -42,7 +42,7 @@ __all__ = [
     "validate_scenario",
 ]
 
-KINDS = ("float", "int", "str", "bool", "float_list", "int_list")
+KINDS = ("float", "int", "str", "bool", "float_list", "int_list", "str_list")
 
 Schema = Mapping[str, Mapping[str, "Field"]]
 
@@ -69,7 +69,8 @@ class Field:
     """One setting of a scenario.
 
     Attributes:
-        kind: ``"float"``, ``"int"``, ``"str"``, ``"bool"``, ``"float_list"`` or ``"int_list"``.
+        kind: ``"float"``, ``"int"``, ``"str"``, ``"bool"``, ``"float_list"``, ``"int_list"``
+            or ``"str_list"``.
         default: the value when the file does not give one (lists are stored as tuples here
             and handed out as fresh lists).
         help: one line, with units, e.g. ``"sprung mass m_s, kg (Table 4)"``.

@@ -70,15 +70,22 @@ def comfort_indicator(acc_rms) -> np.ndarray:
 
 def safety_margin(fdyn_rms, static_force) -> np.ndarray:
     """R = 1 − F_dyn / F_stat (eq. 3); F_dyn and F_stat in N."""
-    return 1.0 - np.asarray(fdyn_rms, dtype=np.float64) / float(static_force)
+    return 1.0 - np.asarray(fdyn_rms, dtype=np.float64) / _number(static_force)
 
 
 def safety_limit(static_force, margin: float = SAFE_MARGIN) -> float:
     """Largest RMS dynamic force that is safe, N: (1 − R_min)·F_stat (625 N in the paper)."""
-    return (1.0 - margin) * float(static_force)
+    return (1.0 - margin) * _number(static_force)
 
 
 def is_safe(fdyn_rms, static_force, margin: float = SAFE_MARGIN) -> np.ndarray:
     """True where F_dyn ≤ (1 − R_min)·F_stat (eq. 19); False for NaN."""
     f = np.asarray(fdyn_rms, dtype=np.float64)
     return np.isfinite(f) & (f <= safety_limit(static_force, margin))
+
+
+def _number(x):
+    """A float for one number (so messages print it plainly), a float64 array otherwise (a
+    static load per design, when a mass is a design variable)."""
+    x = np.asarray(x, np.float64)
+    return float(x) if x.ndim == 0 else x

@@ -138,7 +138,7 @@ def threads() -> int:
 
 
 def recurrence(coef, roads, road_of, sizes, *, n_states: int, n_outputs: int, c_mask: int):
-    """Run the kernel: statistics ``(n_outputs + 2, n_sims)``.
+    """Run the kernel: statistics ``(n_outputs + 3, n_sims)``.
 
     Args:
         coef: ``(K, n_sims)`` rows A_d (row-major), A_d B_1 + B_0, B_1, C (row-major, zeros
@@ -151,11 +151,12 @@ def recurrence(coef, roads, road_of, sizes, *, n_states: int, n_outputs: int, c_
         c_mask: bit ``m * n_states + j`` set where C[m, j] is structurally nonzero.
 
     Returns:
-        Σ y_m² for each output, max |F_dyn| and the count of samples with F_dyn < −F_stat.
+        Σ y_m² for each output, max |F_dyn|, the count of samples with F_dyn < −F_stat and
+        max |travel| (output 2).
     """
     dtype = np.dtype(coef.dtype)
     name = _library(n_states, n_outputs, c_mask)[{np.float32: 0, np.float64: 1}[dtype.type]]
-    shape = (n_outputs + 2, coef.shape[1])
+    shape = (n_outputs + 3, coef.shape[1])
     call = jax.ffi.ffi_call(name, jax.ShapeDtypeStruct(shape, dtype), vmap_method="sequential")
     return call(roads, road_of, coef, sizes, threads=np.int64(threads()))
 

@@ -1,62 +1,90 @@
-"""The suspension design problem (eqs. 16–18) solved with NSGA-II, and a gradient polish.
+"""Suspension design problems solved with NSGA-II, and a gradient polish.
 
-Find x = (f_ns, ξ_s) in [1, 4] Hz × [0.1, 0.9] minimizing (RMS z̈_s, RMS F_dyn), each taken
-on one road (as the paper) or as a Monte Carlo statistic over several road seeds (a robust
-front). The objective is the simulator itself, traced inside NSGA-II's compiled generation; the
-roads are passed in as arguments so that one compiled step serves any seeds.
+The paper's problem (eqs. 16–18): find x = (f_ns, ξ_s) in [1, 4] Hz × [0.1, 0.9] minimizing
+(RMS z̈_s, RMS F_dyn) on one road. A :class:`DesignProblem` generalizes each part of it:
 
-Beyond the paper: JAX differentiates the simulator, so each point of the final front can take
-Pareto-descent steps (the min-norm combination of the two gradients, Désidéri's MGDA, which
-decreases both objectives at once); a step is kept only if the new design dominates the old one.
+* the design variables and their boxes (:class:`qcm_jax.design.DesignSpace`: f_ns, ξ_s, k_s,
+  b_s and the vehicle's masses and tyre stiffness);
+* two or three objectives and any constraints, each a metric of :data:`METRICS`
+  (``travel_max <= 0.08`` is a rattle-space limit);
+* load cases (:mod:`qcm_jax.cases`: masses, K and speeds) and road seeds, over which each
+  metric is reduced to one number by the mean, a quantile or the worst case.
+
+The objective is the simulator itself, traced into NSGA-II's compiled generation: every
+(design, case, road) triple is one lane of the kernel (:func:`qcm_jax.simulate.lane_metrics`),
+one kernel call per distinct speed, and the roads are arguments, so one compiled objective
+serves any seeds, masses and roughness. Designs with constraints are ranked feasibility-first.
+
+Beyond the paper: JAX differentiates the simulator, so each point of a two-objective front can
+take Pareto-descent steps (the min-norm combination of the two gradients, Désidéri's MGDA,
+which decreases both objectives at once); a step is kept only if the new design dominates the
+old one and stays feasible.
 """
 
 from __future__ import annotations
 
 import functools
+import re
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from qcm_jax import cases as cases_lib
 from qcm_jax import native, nsga2
 from qcm_jax import road as road_lib
-from qcm_jax.criteria import COMFORT_LIMIT, safety_limit
+from qcm_jax.criteria import COMFORT_LIMIT, SAFE_MARGIN
+from qcm_jax.design import PAPER_SPACE, DesignSpace, hardware, validate_space, vehicle_of
 from qcm_jax.simulate import (
     Scenario,
-    batch_metrics,
     check_dtype,
     drive,
+    lane_metrics,
     settle_steps,
     simulate,
-    simulate_lanes,
     validate_scenario,
 )
 from qcm_jax.spectral import harmonic_frequencies_hz, spectral_rms
+from qcm_jax.types import Metrics
 from qcm_jax.vehicle import stiffness_damping
 
-__all__ = ["DesignProblem", "Front", "evaluate_designs", "make_objective", "optimize",
-           "pareto_polish", "nondominated", "validate_problem"]
+__all__ = ["METRICS", "DesignProblem", "Front", "evaluate_designs", "evaluate_points",
+           "point_statistics", "make_objective", "objective_args", "optimize", "pareto_polish",
+           "nondominated", "parse_constraint", "validate_problem", "problem_constraints",
+           "nominal_vehicle"]
+
+# Metrics an objective or a constraint may name (all minimized as objectives).
+METRICS = ("acc_rms", "fdyn_rms", "travel_rms", "fdyn_max", "travel_max", "liftoff_fraction")
+SPECTRAL_METRICS = ("acc_rms", "fdyn_rms", "travel_rms")  # the others need a time history
+OPERATORS = ("<=", ">=")
 
 
 class DesignProblem(NamedTuple):
-    """What is optimized (static: it selects the compiled objective).
+    """What is optimized (static: it selects the compiled objective; hashable).
 
     Attributes:
-        scenario: the simulation settings.
-        fn_bounds: (lower, upper) f_ns in Hz (eq. 17).
-        xi_bounds: (lower, upper) ξ_s (eq. 18).
-        n_seeds: number of roads the statistic is taken over (1 = the paper's single road).
-        statistic: ``"mean"`` or ``"quantile"`` over the roads.
+        scenario: the simulation settings (the nominal vehicle, road and speed).
+        space: the design variables and the suspension values they leave fixed.
+        objectives: 2 or 3 names from :data:`METRICS`, all minimized.
+        constraints: ``((metric, "<=" | ">=", value), ...)``, feasible when it holds for the
+            statistic of the metric (SI units, as the metric).
+        cases: load cases ``((parameter, (v1, v2, ...)), ...)`` (:mod:`qcm_jax.cases`); ``()``
+            is the scenario alone.
+        n_seeds: number of roads (1 = the paper's single road).
+        statistic: ``"mean"``, ``"quantile"`` or ``"max"`` over roads × cases.
         quantile: used when statistic is ``"quantile"``.
-        constrained: require acc < 0.315 m/s² and F_dyn < the safety limit (feasibility-first).
+        constrained: also require acc < 0.315 m/s² and F_dyn < 25 % of the nominal F_stat
+            (the paper's comfort and safety limits).
         method: ``"time"`` or ``"spectral"``.
         dtype: ``"float32"`` or ``"float64"``.
     """
 
     scenario: Scenario = Scenario()
-    fn_bounds: tuple = (1.0, 4.0)
-    xi_bounds: tuple = (0.1, 0.9)
+    space: DesignSpace = PAPER_SPACE
+    objectives: tuple = ("acc_rms", "fdyn_rms")
+    constraints: tuple = ()
+    cases: tuple = ()
     n_seeds: int = 1
     statistic: str = "mean"
     quantile: float = 0.9
@@ -66,120 +94,283 @@ class DesignProblem(NamedTuple):
 
 
 class Front(NamedTuple):
-    """A set of designs with their objectives, sorted by acc.
+    """A set of designs with their objectives.
 
     Attributes:
-        x: ``(n, 2)`` (f_ns Hz, ξ_s).
-        f: ``(n, 2)`` (RMS z̈_s m/s², RMS F_dyn N), the optimized statistic.
+        x: ``(n, d)`` design points (columns as the problem's variables).
+        f: ``(n, m)`` the objectives' statistics (units of each metric).
     """
 
     x: np.ndarray
     f: np.ndarray
 
 
+def parse_constraint(text: str) -> tuple[str, str, float]:
+    """``"travel_max<=0.08"`` → ``("travel_max", "<=", 0.08)``; ``ValueError`` otherwise."""
+    match = re.fullmatch(r"\s*([A-Za-z_]+)\s*(<=|>=)\s*(\S+)\s*", str(text))
+    expected = (f"expected METRIC<=VALUE or METRIC>=VALUE with METRIC one of "
+                f"{', '.join(METRICS)}")
+    if not match or match.group(1) not in METRICS:
+        raise ValueError(f"constraint = {text!r}: {expected}")
+    try:
+        value = float(match.group(3))
+    except ValueError:
+        raise ValueError(f"constraint = {text!r}: {expected}") from None
+    if not np.isfinite(value):
+        raise ValueError(f"constraint = {text!r}: the value must be a finite number")
+    return match.group(1), match.group(2), value
+
+
+def _nominal_case(problem: DesignProblem) -> dict:
+    return cases_lib.case_grid(problem.cases)[0]
+
+
+def nominal_vehicle(problem: DesignProblem, x=None):
+    """The vehicle at which designs are reported: the scenario's with the nominal load case,
+    and the design points' own vehicle variables when ``x (n, d)`` is given."""
+    sc = cases_lib.case_scenario(problem.scenario, _nominal_case(problem))
+    return sc.vehicle if x is None else vehicle_of(problem.space, x, sc.vehicle)
+
+
+def problem_constraints(problem: DesignProblem) -> tuple:
+    """Every constraint of the problem: ``constrained``'s two (comfort, safety at 25 % of the
+    nominal F_stat, ``None`` standing for that per-design limit) and the explicit ones."""
+    implied = (("acc_rms", "<=", COMFORT_LIMIT), ("fdyn_rms", "<=", None)) \
+        if problem.constrained else ()
+    return implied + tuple(problem.constraints)
+
+
 def validate_problem(problem: DesignProblem) -> None:
-    """``ValueError`` naming the bound for anything outside physical sense."""
-    (f_lo, f_hi), (x_lo, x_hi) = problem.fn_bounds, problem.xi_bounds
-    for name, lo, hi in (("fn", f_lo, f_hi), ("xi", x_lo, x_hi)):
-        if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0:
-            raise ValueError(f"{name}_min = {lo:g}: must be a finite number > 0")
-        if lo >= hi:
-            raise ValueError(f"{name}_min = {lo:g} must be below {name}_max = {hi:g}")
-    if problem.statistic not in ("mean", "quantile"):
-        raise ValueError(f"statistic = {problem.statistic!r}: expected mean or quantile")
+    """``ValueError`` naming the setting for anything outside physical sense."""
+    sc = problem.scenario
+    validate_space(problem.space, sc.vehicle)
+    objectives = tuple(problem.objectives)
+    if not 2 <= len(objectives) <= 3:
+        raise ValueError(f"objectives = {', '.join(objectives) or '(none)'}: give 2 or 3")
+    allowed = SPECTRAL_METRICS if problem.method == "spectral" else METRICS
+    for name in objectives:
+        if name not in METRICS:
+            raise ValueError(f"objective {name!r}: expected one of {', '.join(METRICS)}")
+        if objectives.count(name) > 1:
+            raise ValueError(f"objective {name}: given twice")
+    for name in objectives + tuple(c[0] for c in problem.constraints):
+        if name not in allowed:
+            raise ValueError(f"{name} needs a time history: use method = time (the spectral "
+                             f"method gives {', '.join(SPECTRAL_METRICS)})")
+    for metric, op, value in problem.constraints:
+        if metric not in METRICS or op not in OPERATORS or not np.isfinite(value):
+            raise ValueError(f"constraint {metric}{op}{value}: expected METRIC<=VALUE or "
+                             f"METRIC>=VALUE with METRIC one of {', '.join(METRICS)}")
+    if problem.statistic not in cases_lib.STATISTICS:
+        raise ValueError(f"statistic = {problem.statistic!r}: expected one of "
+                         f"{', '.join(cases_lib.STATISTICS)}")
     if not 0 < problem.quantile < 1:
         raise ValueError(f"quantile = {problem.quantile:g}: must be in (0, 1)")
     if problem.method not in ("time", "spectral"):
         raise ValueError(f"method = {problem.method!r}: expected time or spectral")
-    k_hi, _ = stiffness_damping(problem.scenario.vehicle.sprung_mass, f_hi, x_hi)
-    validate_scenario(problem.scenario, np.array([k_hi]))
+    cases_lib.validate_cases(problem.cases)
+    both = set(problem.space.names) & {c[0] for c in problem.cases}
+    if both:
+        name = sorted(both)[0]
+        raise ValueError(f"{name} is both a design variable and a load case; it can be one")
+    # Every corner of the box, in every case, must make a simulation the scenario allows
+    # (the wheel hop's frequency is highest at a corner: stiff tyre, light wheel, stiff spring).
+    space = problem.space
+    d = len(space.names)
+    corners = np.array([[space.variables[j][1 + (i >> j & 1)] for j in range(d)]
+                        for i in range(2 ** d)])
+    for case in cases_lib.case_grid(problem.cases):
+        sc_case = cases_lib.case_scenario(sc, case)
+        vehicles = vehicle_of(space, corners, sc_case.vehicle)
+        k_s, _ = hardware(space, corners, nominal_vehicle(problem, corners).sprung_mass)
+        for i in range(len(corners)):
+            vehicle = sc_case.vehicle._replace(**{
+                f: float(np.asarray(getattr(vehicles, f))[i]) for f in space.names
+                if f in sc_case.vehicle._fields})
+            validate_scenario(sc_case._replace(vehicle=vehicle), np.asarray(k_s)[i:i + 1])
 
 
-def problem_roads(problem: DesignProblem, seeds) -> jax.Array:
-    """The input sequences of the problem's roads, ``(max(2, n_seeds), T_in)``.
+class _Group(NamedTuple):
+    """The load cases that share a speed: one kernel call (one road table) in the objective."""
 
-    A single road is duplicated so that the kernel's batch never has a length-1 axis: the
-    objective's arithmetic is then bit-identical to :func:`~qcm_jax.simulate.simulate`'s.
-    """
-    dtype = check_dtype(problem.dtype)
-    sc = problem.scenario
-    roads = drive(sc, road_lib.road_samples(sc.road, seeds, sc.speed, sc.dt, dtype=dtype))
-    if roads.shape[0] == 1:
-        roads = jnp.concatenate([roads, roads], axis=0)
-    return roads
+    scenario: Scenario  # the group's nominal scenario (its speed)
+    cases: tuple  # indices into the case grid
+    k_of_case: tuple  # each case's index into ``ks``
+    ks: tuple  # the group's distinct K values (None: the scenario's road as it is)
 
 
-@functools.lru_cache(maxsize=32)
-def make_objective(problem: DesignProblem, *, differentiable: bool = True):
-    """``(objective, constraints)`` for NSGA-II; each maps ``(x (pop, 2), roads)`` to arrays.
+def _groups(problem: DesignProblem) -> tuple:
+    grid = cases_lib.case_grid(problem.cases)
+    out: dict = {}
+    for i, case in enumerate(grid):
+        sc = cases_lib.case_scenario(problem.scenario, case)
+        out.setdefault(sc.speed, []).append((i, case.get("road_k")))
+    groups = []
+    for speed, members in out.items():
+        ks = tuple(dict.fromkeys(k for _, k in members))
+        sc = problem.scenario._replace(speed=speed)
+        groups.append(_Group(sc, tuple(i for i, _ in members),
+                             tuple(ks.index(k) for _, k in members), ks))
+    return tuple(groups)
 
-    ``differentiable=True`` (NSGA-II, the gradient polish): the simulator is traced into the
-    caller's program, so JAX differentiates it and the program is cached on disk.
-    ``differentiable=False``: the time-domain simulations are a host callback into
-    :func:`~qcm_jax.simulate.simulate`'s own compiled programs, so the caller's program
-    compiles no simulator (measured: it saves ~2 s of a cold ``reproduce`` and costs ~6 s of
-    every warm one, since JAX cannot cache a program with a host callback; the polish's line
-    search uses it). Both give the same numbers bit for bit (tested). Cached per problem, so
-    repeated runs reuse the compiled NSGA-II step.
-    """
-    sc = problem.scenario
-    dtype = check_dtype(problem.dtype)
-    n_settle = settle_steps(sc)
-    n_seeds = problem.n_seeds
-    kernel = native.resolve(None)
 
-    def simulated(x, roads):  # host side: (acc, fdyn), each (n_roads, pop)
-        x = np.asarray(x, dtype)
-        roads = np.asarray(roads)
-        k_s, b_s = stiffness_damping(sc.vehicle.sprung_mass, x[:, 0], x[:, 1])
-        k_s, b_s = np.asarray(k_s, dtype), np.asarray(b_s, dtype)
-        m = simulate_lanes(sc, k_s, b_s, roads, n_settle=n_settle, dtype=dtype, kernel=kernel)
-        return np.asarray(m.acc_rms), np.asarray(m.fdyn_rms)
-
-    def rms_per_road(x, roads):
-        x = x.astype(dtype)
-        if problem.method == "spectral":
-            k_s, b_s = stiffness_damping(sc.vehicle.sprung_mass, x[:, 0], x[:, 1])
-            freqs, amps = roads
-            acc, fdyn, _ = spectral_rms(k_s, b_s, freqs, amps, vehicle=sc.vehicle,
-                                        weighted=sc.comfort == "weighted")
-            return acc[None], fdyn[None]
-        if not differentiable:
-            shape = jax.ShapeDtypeStruct((roads.shape[0], x.shape[0]), dtype)
-            acc, fdyn = jax.pure_callback(simulated, (shape, shape), x, roads,
-                                          vmap_method="sequential")
-            return acc[:n_seeds], fdyn[:n_seeds]
-        k_s, b_s = stiffness_damping(sc.vehicle.sprung_mass, x[:, 0], x[:, 1])
-        m = batch_metrics(sc, k_s, b_s, roads, n_settle=n_settle, dtype=dtype, kernel=kernel)
-        return m.acc_rms[:n_seeds], m.fdyn_rms[:n_seeds]
-
-    def statistic(values):
-        if problem.statistic == "mean" or values.shape[0] == 1:
-            return jnp.mean(values, axis=0)
-        return jnp.quantile(values, problem.quantile, axis=0)
-
-    def objective(x, roads):
-        acc, fdyn = rms_per_road(x, roads)
-        return jnp.stack([statistic(acc), statistic(fdyn)], axis=-1)
-
-    if not problem.constrained:
-        return objective, None
-    limit = safety_limit(sc.vehicle.static_load)
-
-    def constraints(x, roads):
-        f = objective(x, roads)
-        return jnp.stack([f[:, 0] - COMFORT_LIMIT, f[:, 1] - limit], axis=-1)
-
-    return objective, constraints
+def _road_spec(problem: DesignProblem, k):
+    road = problem.scenario.road
+    return road if k is None else road._replace(k=float(k), iso_class=None)
 
 
 def objective_args(problem: DesignProblem, seeds):
-    """The data argument of the objective: road inputs (time) or harmonics (spectral)."""
-    if problem.method == "spectral":
-        freqs, amps = harmonic_frequencies_hz(problem.scenario)
-        dtype = check_dtype(problem.dtype)
-        return (jnp.asarray(freqs, dtype), jnp.asarray(amps, dtype))
-    return problem_roads(problem, seeds)
+    """The data argument of the objective, one entry per group of cases with one speed.
+
+    Time method: each entry is that speed's road inputs ``(rows, T_in)``, rows K-major
+    (``n_K · n_seeds``, at least 2: a single road is duplicated so that the kernel never sees a
+    length-1 axis). Spectral: each entry is ``(freqs (H,), amps (n_K, H))``.
+    """
+    dtype = check_dtype(problem.dtype)
+    seeds = np.atleast_1d(np.asarray(seeds))
+    data = []
+    for group in _groups(problem):
+        sc = group.scenario
+        if problem.method == "spectral":
+            per_k = [harmonic_frequencies_hz(sc._replace(road=_road_spec(problem, k)))
+                     for k in group.ks]
+            data.append((jnp.asarray(per_k[0][0], dtype),
+                         jnp.asarray(np.stack([a for _, a in per_k]), dtype)))
+            continue
+        rows = [drive(sc, road_lib.road_samples(_road_spec(problem, k), seeds, sc.speed,
+                                                sc.dt, dtype=dtype)) for k in group.ks]
+        roads = jnp.concatenate(rows, axis=0)
+        if roads.shape[0] == 1:
+            roads = jnp.concatenate([roads, roads], axis=0)
+        data.append(roads)
+    return tuple(data)
+
+
+def problem_roads(problem: DesignProblem, seeds) -> jax.Array:
+    """The nominal speed's road inputs (:func:`objective_args`' first entry, time method)."""
+    return objective_args(problem._replace(method="time"), seeds)[0]
+
+
+def _case_vehicles(problem: DesignProblem, x):
+    """Each case's vehicle for design points ``x (n, d)``: fields numbers or ``(n,)``."""
+    base = vehicle_of(problem.space, x, problem.scenario.vehicle)
+    return [base._replace(**{k: v for k, v in case.items()
+                             if k in cases_lib.VEHICLE_PARAMETERS})
+            for case in cases_lib.case_grid(problem.cases)]
+
+
+def _lane_vehicle(vehicles, n_designs: int, n_repeat: int, dtype):
+    """One vehicle per lane, lanes case-major then road then design: ``(n_cases · n_repeat ·
+    n_designs,)`` fields, or the vehicle itself when every lane has the same numbers."""
+    if len(vehicles) == 1 and not any(np.ndim(f) for f in vehicles[0]):
+        return vehicles[0]
+
+    def lanes(values):
+        return jnp.concatenate([jnp.tile(jnp.broadcast_to(jnp.asarray(v, dtype), (n_designs,)),
+                                         n_repeat) for v in values])
+
+    fields = {}
+    for name in vehicles[0]._fields:
+        values = [getattr(v, name) for v in vehicles]
+        if all(v is None for v in values):
+            fields[name] = None
+        else:
+            fields[name] = lanes([v if v is not None else vehicles[i].static_load
+                                  for i, v in enumerate(values)])
+    return type(vehicles[0])(**fields)
+
+
+def _simulated(problem: DesignProblem, x, data, n_seeds: int) -> Metrics:
+    """Metrics of design points ``x (n, d)`` in every case on every road, traced: fields
+    ``(n_cases, n_seeds, n)`` (spectral: ``(n_cases, 1, n)``)."""
+    sc = problem.scenario
+    dtype = check_dtype(problem.dtype)
+    x = x.astype(dtype)
+    n = x.shape[0]
+    k_s, b_s = hardware(problem.space, x, nominal_vehicle(problem, x).sprung_mass)
+    vehicles = _case_vehicles(problem, x)
+    n_cases = len(vehicles)
+    per_case = [None] * n_cases
+    weighted = sc.comfort == "weighted"
+    for group, entry in zip(_groups(problem), data):
+        if problem.method == "spectral":
+            freqs, amps = entry
+            for i, k in zip(group.cases, group.k_of_case):
+                acc, fdyn, travel = spectral_rms(k_s, b_s, freqs, amps[k], vehicle=vehicles[i],
+                                                 weighted=weighted)
+                nan = jnp.full_like(acc, jnp.nan)
+                per_case[i] = Metrics(acc, fdyn, travel, nan, nan, nan,
+                                      jnp.zeros(acc.shape, jnp.int32))
+            continue
+        roads = entry
+        members = [vehicles[i] for i in group.cases]
+        road_of = jnp.concatenate([jnp.repeat(jnp.arange(n_seeds, dtype=jnp.int32) + k * n_seeds,
+                                              n) for k in group.k_of_case])
+        sizes = jnp.array([settle_steps(group.scenario), roads.shape[1]], jnp.int32)
+        m = lane_metrics(_lane_vehicle(members, n, n_seeds, dtype),
+                         jnp.tile(k_s, n_seeds * len(members)),
+                         jnp.tile(b_s, n_seeds * len(members)), road_of, roads, sizes,
+                         group.scenario.dt, hold=sc.hold, comfort=sc.comfort, dtype=dtype,
+                         kernel=native.resolve(None))
+        for j, i in enumerate(group.cases):
+            per_case[i] = Metrics(*(f.reshape(len(members), n_seeds, n)[j] for f in m))
+    return Metrics(*(jnp.stack([jnp.reshape(getattr(m, f), (-1, n)) for m in per_case])
+                     for f in Metrics._fields))
+
+
+def point_statistics(problem: DesignProblem, metrics: Metrics, *, xp=np) -> dict:
+    """``{metric: (n,)}``: each metric of ``metrics`` (fields ``(n_cases, n_seeds, n)``)
+    reduced over roads × cases by the problem's statistic."""
+    out = {}
+    for name in METRICS:
+        values = getattr(metrics, name)
+        values = values.reshape((-1,) + tuple(values.shape[2:]))
+        out[name] = cases_lib.reduce(values, problem.statistic, problem.quantile, xp=xp)
+    return out
+
+
+def _constraint_values(problem: DesignProblem, stats: dict, limit) -> list:
+    """g ≤ 0 where feasible, one ``(n,)`` per constraint."""
+    out = []
+    for metric, op, value in problem_constraints(problem):
+        bound = limit if value is None else value
+        out.append(stats[metric] - bound if op == "<=" else bound - stats[metric])
+    return out
+
+
+def _safety_limit(vehicle):
+    """25 % of F_stat (eq. 3's limit), for numbers or arrays."""
+    return (1.0 - SAFE_MARGIN) * vehicle.static_load
+
+
+@functools.lru_cache(maxsize=32)
+def make_objective(problem: DesignProblem):
+    """``(objective, constraints)`` for NSGA-II; each maps ``(x (pop, d), data)`` to
+    ``(pop, m)`` and ``(pop, n_con)`` (``constraints`` is None without constraints).
+
+    ``data`` is :func:`objective_args`'. The simulator is traced into the caller's program, so
+    JAX differentiates it and the program is cached on disk. Cached per problem, so repeated
+    runs reuse the compiled NSGA-II step.
+    """
+    n_seeds = problem.n_seeds
+
+    def statistics(x, data):
+        m = _simulated(problem, x, data, n_seeds if problem.method == "time" else 1)
+        return point_statistics(problem, m, xp=jnp)
+
+    def objective(x, data):
+        stats = statistics(x, data)
+        return jnp.stack([stats[name] for name in problem.objectives], axis=-1)
+
+    if not problem_constraints(problem):
+        return objective, None
+
+    def constraints(x, data):
+        stats = statistics(x, data)
+        limit = _safety_limit(nominal_vehicle(problem, x.astype(check_dtype(problem.dtype))))
+        return jnp.stack(_constraint_values(problem, stats, limit), axis=-1)
+
+    return objective, constraints
 
 
 def optimize(problem: DesignProblem, seeds, *, pop_size: int = 100, n_generations: int = 100,
@@ -190,13 +381,35 @@ def optimize(problem: DesignProblem, seeds, *, pop_size: int = 100, n_generation
     if len(seeds) != problem.n_seeds:
         raise ValueError(f"seeds: {len(seeds)} given, the problem is set for {problem.n_seeds}")
     objective, constraints = make_objective(problem)
-    lower = [problem.fn_bounds[0], problem.xi_bounds[0]]
-    upper = [problem.fn_bounds[1], problem.xi_bounds[1]]
     return nsga2.minimize(
-        objective, lower, upper, pop_size=pop_size, n_generations=n_generations, seed=ga_seed,
-        constraints=constraints, callback=callback, state=state, ref_point=ref_point,
-        args=(objective_args(problem, seeds),), dtype=check_dtype(problem.dtype),
+        objective, problem.space.lower, problem.space.upper, pop_size=pop_size,
+        n_generations=n_generations, seed=ga_seed, constraints=constraints, callback=callback,
+        state=state, ref_point=ref_point, args=(objective_args(problem, seeds),),
+        dtype=check_dtype(problem.dtype),
     )
+
+
+def evaluate_points(problem: DesignProblem, seeds, x) -> Metrics:
+    """Metrics of design points ``x (n, d)`` by :func:`simulate` (the host's compiled
+    programs) in every load case: fields ``(n_cases, n_seeds, n)`` (numpy)."""
+    x = np.asarray(x, np.float64)
+    vehicle = nominal_vehicle(problem, x)
+    k_s, b_s = hardware(problem.space, x, vehicle.sprung_mass)
+    vehicle = vehicle_of(problem.space, x, problem.scenario.vehicle)
+    if not any(np.ndim(f) for f in vehicle):
+        vehicle = None
+    return cases_lib.evaluate(problem.scenario, k_s, b_s, seeds, problem.cases,
+                              vehicle=vehicle, method=problem.method,
+                              dtype=np.dtype(problem.dtype))
+
+
+def feasible(problem: DesignProblem, x, stats: dict) -> np.ndarray:
+    """Boolean ``(n,)``: every constraint of the problem holds for the points' statistics."""
+    limit = _safety_limit(nominal_vehicle(problem, np.asarray(x, np.float64)))
+    ok = np.ones(len(x), bool)
+    for g in _constraint_values(problem, stats, limit):
+        ok &= np.asarray(g) <= 0
+    return ok
 
 
 def evaluate_designs(scenario: Scenario, fn_hz, xi, seeds, *, method="time", dtype=np.float32):
@@ -207,54 +420,72 @@ def evaluate_designs(scenario: Scenario, fn_hz, xi, seeds, *, method="time", dty
 
 
 def nondominated(f: np.ndarray) -> np.ndarray:
-    """Boolean mask of the rows of ``f (n, 2)`` that no other row dominates (NaN rows: False)."""
+    """Boolean mask of the rows of ``f (n, m)`` that no other row dominates (NaN rows: False).
+
+    Exact duplicates of a non-dominated row are kept too. Rows are compared in blocks against
+    the non-dominated set found so far (sorted by the first objective, a row can only be
+    dominated by rows before it or equal in it), so a dense grid of 10⁵ points takes seconds.
+    """
     f = np.asarray(f, np.float64)
-    ok = np.isfinite(f).all(axis=1)
-    mask = np.zeros(len(f), bool)
-    idx = np.flatnonzero(ok)
+    n = len(f)
+    mask = np.zeros(n, bool)
+    idx = np.flatnonzero(np.isfinite(f).all(axis=1)) if n else np.zeros(0, int)
     if idx.size == 0:
         return mask
-    order = idx[np.lexsort((f[idx, 1], f[idx, 0]))]
-    best = np.inf
-    for i in order:  # sorted by f0 then f1: a point is kept if it beats every earlier f1
-        if f[i, 1] < best:
-            mask[i] = True
-            best = f[i, 1]
-    # exact duplicates of a kept point are also non-dominated
-    kept = f[mask]
-    for i in idx:
-        if not mask[i] and ((kept == f[i]).all(axis=1)).any():
-            mask[i] = True
+    order = idx[np.lexsort(f[idx].T[::-1])]
+    kept = np.zeros((0, f.shape[1]))
+    block = 512
+    for b0 in range(0, len(order), block):
+        rows = order[b0:b0 + block]
+        cand = f[rows]
+        # dominated by a kept row, or by another row of the block
+        beaten = _dominated_by(cand, kept) | _dominated_by(cand, cand)
+        keep = ~beaten
+        mask[rows[keep]] = True
+        kept = np.concatenate([kept, cand[keep]])
     return mask
+
+
+def _dominated_by(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Boolean ``(len(a),)``: some row of ``b`` dominates the row of ``a``."""
+    if len(b) == 0:
+        return np.zeros(len(a), bool)
+    le = (b[None, :, :] <= a[:, None, :]).all(-1)
+    lt = (b[None, :, :] < a[:, None, :]).any(-1)
+    return (le & lt).any(1)
 
 
 def pareto_polish(problem: DesignProblem, seeds, x, f, *, rounds: int = 6,
                   steps=(0.05, 0.02, 0.01, 0.005, 0.002, 0.001)):
-    """Pareto-descent steps from each design; a step is kept only if it dominates.
+    """Pareto-descent steps from each design; a step is kept only if it dominates and is
+    feasible. Two objectives only (a front of three is returned as it is).
 
     In the normalized box u = (x − lower)/(upper − lower), take the gradients g1, g2 of
-    log(acc) and log(F_dyn) (forward mode: two JVPs for the whole set), the min-norm convex
-    combination d = −(α g1 + (1−α) g2), and try the step lengths ``steps`` along d/|d|; the
-    longest that lands on a design dominating the current one is taken. Repeated ``rounds``
-    times; designs at a Pareto-stationary point stay where they are.
+    log(f_1) and log(f_2) (forward mode: one JVP per variable for the whole set), the min-norm
+    convex combination d = −(α g1 + (1−α) g2), and try the step lengths ``steps`` along d/|d|;
+    the longest that lands on a design dominating the current one is taken. Repeated
+    ``rounds`` times; designs at a Pareto-stationary point stay where they are. Candidates are
+    evaluated by :func:`evaluate_points` (the host's compiled programs, no new compilation).
 
     Args:
-        x: ``(n, 2)`` designs (f_ns Hz, ξ_s). f: ``(n, 2)`` their objectives.
+        x: ``(n, d)`` design points. f: ``(n, 2)`` their objectives (the problem's
+            statistic, as :func:`point_statistics` gives them).
 
     Returns:
         ``(x_new, f_new, improved)``: same shapes and a boolean mask of designs that moved.
     """
-    objective, _ = make_objective(problem)
-    args = objective_args(problem, np.atleast_1d(seeds))
-    lo = np.array([problem.fn_bounds[0], problem.xi_bounds[0]])
-    hi = np.array([problem.fn_bounds[1], problem.xi_bounds[1]])
-    dtype = check_dtype(problem.dtype)
     x = np.asarray(x, np.float64).copy()
     f = np.asarray(f, np.float64).copy()
     improved = np.zeros(len(x), bool)
+    if len(problem.objectives) != 2 or len(x) == 0:
+        return x, f, improved
+    objective, _ = make_objective(problem)
+    seeds = np.atleast_1d(seeds)
+    args = objective_args(problem, seeds)
+    lo, hi = problem.space.lower, problem.space.upper
+    dtype = check_dtype(problem.dtype)
     n, n_steps = len(x), len(steps)
     grads = _polish_gradients(objective)
-    evaluate = jax.jit(make_objective(problem, differentiable=False)[0])  # same numbers
     for _ in range(rounds):
         g = np.asarray(grads(jnp.asarray(x, dtype), args), np.float64)  # (n, obj, var)
         g = g * (hi - lo)  # chain rule into normalized u
@@ -271,13 +502,15 @@ def pareto_polish(problem: DesignProblem, seeds, x, f, *, rounds: int = 6,
         u = (x - lo) / (hi - lo)
         cand_u = np.clip(u[:, None, :] + np.asarray(steps)[None, :, None] * direction[:, None],
                          0.0, 1.0)
-        cand_x = lo + cand_u * (hi - lo)
-        cand_f = np.asarray(evaluate(jnp.asarray(cand_x.reshape(-1, 2), dtype), args),
-                            np.float64).reshape(n, n_steps, 2)
+        cand_x = (lo + cand_u * (hi - lo)).reshape(n * n_steps, -1)
+        stats = point_statistics(problem, evaluate_points(problem, seeds, cand_x))
+        cand_f = np.stack([stats[k] for k in problem.objectives], -1).reshape(n, n_steps, 2)
+        ok = feasible(problem, cand_x, stats).reshape(n, n_steps)
         dominates = (cand_f <= f[:, None]).all(-1) & (cand_f < f[:, None]).any(-1)
-        dominates &= movable[:, None]
+        dominates &= movable[:, None] & ok
         first = np.argmax(dominates, axis=1)
         take = dominates[np.arange(n), first]
+        cand_x = cand_x.reshape(n, n_steps, -1)
         x[take] = cand_x[take, first[take]]
         f[take] = cand_f[take, first[take]]
         improved |= take

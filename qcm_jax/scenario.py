@@ -96,11 +96,21 @@ SCHEMA = {
         "fn_max": Field("float", 4.0, "upper bound of f_ns, Hz (eq. 17)", gt=0),
         "xi_min": Field("float", 0.1, "lower bound of ξ_s (eq. 18)", gt=0),
         "xi_max": Field("float", 0.9, "upper bound of ξ_s (eq. 18)", gt=0),
-        "statistic": Field("str", "mean", "objective over the road seeds: mean or quantile",
-                           choices=("mean", "quantile")),
+        "statistic": Field("str", "mean", "each metric over roads × load cases: mean, "
+                           "quantile or max (the worst case)", choices=("mean", "quantile", "max")),
         "quantile": Field("float", 0.9, "quantile used when statistic = quantile",
                           gt=0, lt=1),
         "constrained": Field("bool", False, "require acc < 0.315 m/s² and F_dyn < 625 N"),
+        "vary": Field("str_list", [], "design variables NAME=LO:HI (fn, xi, ks, bs, "
+                      "sprung_mass, unsprung_mass, tyre_stiffness); empty = fn and xi in "
+                      "[fn_min, fn_max] × [xi_min, xi_max]"),
+        "objectives": Field("str_list", ["acc_rms", "fdyn_rms"], "2 or 3 metrics to minimize",
+                            choices=("acc_rms", "fdyn_rms", "travel_rms", "fdyn_max",
+                                     "travel_max", "liftoff_fraction")),
+        "constraints": Field("str_list", [], "METRIC<=VALUE or METRIC>=VALUE (SI units), "
+                             "e.g. travel_max<=0.08"),
+        "load": Field("str_list", [], "load cases NAME=V1,V2,... (sprung_mass, unsprung_mass, "
+                      "tyre_stiffness, speed, road_k); their grid, the first values nominal"),
         "polish": Field("bool", True, "gradient polish of the Pareto set (kept if it dominates)"),
         "checkpoint_every": Field("int", 10, "generations between checkpoints", minimum=1),
         "grid_fn": Field("int", 300, "f_ns points of the reference grid sweep (0 = none)",

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from qcm_jax import criteria
+from qcm_jax import cases, criteria
 from qcm_jax.simulate import Scenario, simulate
 
 __all__ = ["CONDITIONS", "condition_scenario", "evaluate_conditions", "table5_columns",
@@ -30,20 +30,29 @@ CONDITION_TEXT = {"normal": "normal condition", "k2_v40": "K = 2, v = 40 m/s",
                   "k3_v40": "K = 3, v = 40 m/s"}
 
 
-def condition_scenario(base: Scenario, name: str) -> Scenario:
-    """The scenario of one of :data:`CONDITIONS`."""
+def _case(name: str) -> dict:
     for cond, k, v in CONDITIONS:
         if cond == name:
-            if k is None:
-                return base
-            return base._replace(speed=v, road=base.road._replace(k=k, iso_class=None))
+            return {} if k is None else {"road_k": k, "speed": v}
     raise ValueError(f"condition = {name!r}: expected one of {[c[0] for c in CONDITIONS]}")
 
 
-def evaluate_conditions(base: Scenario, k_s, b_s, seeds, *, method="time", dtype=np.float32):
-    """``{condition: Metrics}`` of the designs in each condition, fields ``(n_seeds, n)``."""
-    return {name: simulate(condition_scenario(base, name), k_s, b_s, seeds, method=method,
-                           dtype=dtype) for name, _, _ in CONDITIONS}
+def condition_scenario(base: Scenario, name: str) -> Scenario:
+    """The scenario of one of :data:`CONDITIONS` (a load case of K and speed)."""
+    return cases.case_scenario(base, _case(name))
+
+
+def evaluate_conditions(base: Scenario, k_s, b_s, seeds, *, method="time", dtype=np.float32,
+                        vehicle=None):
+    """``{condition: Metrics}`` of the designs in each condition, fields ``(n_seeds, n)``.
+
+    The conditions are load cases (:func:`qcm_jax.cases.evaluate`); ``vehicle`` optionally
+    gives each design its own vehicle (fields ``(n,)``).
+    """
+    names = [c[0] for c in CONDITIONS]
+    m = cases.evaluate(base, k_s, b_s, seeds, [_case(n) for n in names], vehicle=vehicle,
+                       method=method, dtype=dtype)
+    return {n: type(m)(*(f[i] for f in m)) for i, n in enumerate(names)}
 
 
 def _stage_and_rule(acc: dict, fdyn: dict, limit: float):
@@ -51,7 +60,7 @@ def _stage_and_rule(acc: dict, fdyn: dict, limit: float):
     tests = [
         ("comfortable in the normal condition", acc["normal"] < criteria.COMFORT_LIMIT),
         ("comfortable at K = 2, v = 40 m/s", acc["k2_v40"] < criteria.COMFORT_LIMIT),
-        (f"safe (F_dyn ≤ {limit:g} N) at K = 3, v = 40 m/s", fdyn["k3_v40"] <= limit),
+        (f"safe (F_dyn ≤ {_limit_text(limit)}) at K = 3, v = 40 m/s", fdyn["k3_v40"] <= limit),
     ]
     alive = np.ones(len(acc["normal"]), bool)
     stage = np.zeros(len(alive), int)
@@ -64,6 +73,10 @@ def _stage_and_rule(acc: dict, fdyn: dict, limit: float):
         alive &= ok
         applied.append(text)
     return stage, alive, applied
+
+
+def _limit_text(limit) -> str:
+    return f"{limit:g} N" if np.ndim(limit) == 0 else "25 % of each design's F_stat"
 
 
 def recommend(acc: dict, fdyn: dict, static_force: float):

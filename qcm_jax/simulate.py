@@ -324,18 +324,19 @@ def lane_statistics(pack, roads, road_of, sizes, *, comfort: str = "unweighted",
     sizes = lax.optimization_barrier(jnp.asarray(sizes, jnp.int32))  # a count, never a constant
     if native.resolve(kernel) == "native":
         stats = _native_packed(pack, roads, road_of, sizes, (n_states, n_outputs, mask))
-        sums, fmax, lift = tuple(stats[:n_outputs]), stats[n_outputs], stats[n_outputs + 1]
+        sums, (fmax, lift, tmax) = tuple(stats[:n_outputs]), stats[n_outputs:]
     else:
         coef, f_static = _unpack(pack, n_states, n_outputs, mask)
-        sums, fmax, lift = _scan_statistics(coef, f_static, roads, road_of, sizes, unroll)
+        sums, fmax, lift, tmax = _scan_statistics(coef, f_static, roads, road_of, sizes, unroll)
     # A count per lane behind a barrier: XLA divides by a broadcast scalar as a multiplication
     # by its reciprocal, in some programs and not others; this is an IEEE division everywhere.
     count = lax.optimization_barrier(
         jnp.broadcast_to((sizes[1] - sizes[0]).astype(dtype), fmax.shape))
     acc, fdyn, travel = (jnp.sqrt(s / count) for s in sums)
-    finite = jnp.isfinite(acc) & jnp.isfinite(fdyn) & jnp.isfinite(travel) & jnp.isfinite(fmax)
+    finite = (jnp.isfinite(acc) & jnp.isfinite(fdyn) & jnp.isfinite(travel)
+              & jnp.isfinite(fmax) & jnp.isfinite(tmax))
     status = jnp.where(finite, STATUS_OK, STATUS_NONFINITE).astype(jnp.int32)
-    return Metrics(acc, fdyn, travel, fmax, lift / count, status)
+    return Metrics(acc, fdyn, travel, fmax, tmax, lift / count, status)
 
 
 # The driver's two compiled programs. The coefficients (matrix exponentials: the expensive
@@ -426,7 +427,8 @@ def simulate_lanes(scenario: Scenario, k_s, b_s, roads, *, n_settle: int = 0,
 
 
 def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unroll: int = 1):
-    """(Σy² per output, max|F_dyn|, lift-off count), each ``(n_lanes,)``, by lax.scan.
+    """(Σy² per output, max|F_dyn|, lift-off count, max|travel|), each ``(n_lanes,)``, by
+    lax.scan.
 
     Samples outside [n_settle, n_valid) are selected away (not added as zeros), so the sums
     are those of the measured samples exactly, whatever the length of ``roads``.
@@ -438,20 +440,21 @@ def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unrol
     threshold = -f_static
 
     def step(carry, inp):
-        xi, sums, fmax, lift = carry
+        xi, sums, fmax, lift, tmax = carry
         u, t = inp
         on = (t >= n_settle) & (t < n_valid)
         acc, fdyn, travel = _outputs(coef, xi, u)
         sums = tuple(jnp.where(on, s + y * y, s) for s, y in zip(sums, (acc, fdyn, travel)))
         fmax = jnp.where(on, jnp.maximum(fmax, jnp.abs(fdyn)), fmax)
         lift = jnp.where(on, lift + (fdyn < threshold).astype(dtype), lift)
-        return (_advance(coef, xi, u), sums, fmax, lift), None
+        tmax = jnp.where(on, jnp.maximum(tmax, jnp.abs(travel)), tmax)
+        return (_advance(coef, xi, u), sums, fmax, lift, tmax), None
 
     zeros = jnp.zeros(road_of.shape, dtype)
-    init = (xi0, (zeros, zeros, zeros), zeros, zeros)
+    init = (xi0, (zeros, zeros, zeros), zeros, zeros, zeros)
     steps = jnp.arange(u_t.shape[0], dtype=jnp.int32)
-    (_, sums, fmax, lift), _ = lax.scan(step, init, (u_t, steps), unroll=unroll)
-    return sums, fmax, lift
+    (_, sums, fmax, lift, tmax), _ = lax.scan(step, init, (u_t, steps), unroll=unroll)
+    return sums, fmax, lift, tmax
 
 
 def _pack(coef: _Coefficients, f_static):
@@ -491,8 +494,8 @@ def _native_packed_jvp(static, primals, tangents):
 
     def scan(pack, roads):
         coef, f_static = _unpack(pack, n, m, mask)
-        sums, fmax, lift = _scan_statistics(coef, f_static, roads, road_of, sizes)
-        return jnp.stack([*sums, fmax, lift])
+        sums, fmax, lift, tmax = _scan_statistics(coef, f_static, roads, road_of, sizes)
+        return jnp.stack([*sums, fmax, lift, tmax])
 
     return jax.jvp(scan, (pack, roads), tangents[:2])
 
@@ -665,7 +668,7 @@ def _simulate_traced(scenario, k_s, b_s, seeds, *, method, dtype, kernel, unroll
         status = jnp.where(finite, STATUS_OK, STATUS_NONFINITE).astype(jnp.int32)
         nan = jnp.full(shape, jnp.nan, dtype)
         return Metrics(*(jnp.broadcast_to(x, shape) for x in (acc, fdyn, travel)), nan, nan,
-                       jnp.broadcast_to(status, shape))
+                       nan, jnp.broadcast_to(status, shape))
     roads = drive(scenario, _road_table(scenario, seeds, dtype))
     return batch_metrics(scenario, k_s, b_s, roads, n_settle=settle_steps(scenario),
                          dtype=dtype, unroll=unroll, kernel=kernel)
@@ -782,7 +785,7 @@ def _chunked(run, scenario: Scenario, k_s, b_s, seeds, dtype, max_batch: int, on
     sizes = np.array([n_settle, t_in], np.int32)
     dt = np.asarray(scenario.dt, dtype)
     total = n_roads * n_designs
-    out = [np.empty(total, dtype) for _ in range(5)] + [np.empty(total, np.int32)]
+    out = [np.empty(total, dtype) for _ in Metrics._fields[:-1]] + [np.empty(total, np.int32)]
     table_key, table = None, None
     pack_all = None
     if plan.chunks > 1 and n_designs <= MAX_SHARED_DESIGNS:  # every chunk's designs, once

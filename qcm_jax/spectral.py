@@ -153,7 +153,8 @@ def spectral_metrics(scenario, k_s, b_s, seeds, *, dtype=jnp.float32, max_batch=
     """:class:`~qcm_jax.simulate.Metrics` by the spectral method, ``(n_seeds, n_designs)``.
 
     The values repeat along the seed axis (the steady state does not depend on the phases);
-    ``fdyn_max`` and ``liftoff_fraction`` are NaN: they need the phases and a time history.
+    ``fdyn_max``, ``travel_max`` and ``liftoff_fraction`` are NaN: they need the phases and a
+    time history.
     Fields are numpy arrays, as from the time-domain method. It runs on one device (splitting
     the designs over two CPU devices measured no faster). Designs go in chunks of at most
     ``max_batch`` (default 4,096), padded to whole SIMD vectors so that every design takes the
@@ -181,4 +182,4 @@ def spectral_metrics(scenario, k_s, b_s, seeds, *, dtype=jnp.float32, max_batch=
     finite = np.isfinite(acc) & np.isfinite(fdyn) & np.isfinite(travel)
     status = np.where(finite, STATUS_OK, STATUS_NONFINITE).astype(np.int32)
     nan = np.full((n_seeds, n), np.nan, dtype)
-    return Metrics(tile(acc), tile(fdyn), tile(travel), nan, nan, tile(status))
+    return Metrics(tile(acc), tile(fdyn), tile(travel), nan, nan, nan, tile(status))

@@ -13,16 +13,22 @@ from pathlib import Path
 
 import numpy as np
 
+from qcm_jax import cases as cases_lib
 from qcm_jax import criteria, io, nsga2, scenario as sc_lib, selection, tables
+from qcm_jax.design import DesignSpace, hardware, parse_vary, suspension_columns
 from qcm_jax.errors import InputError
 from qcm_jax.optimize import (
+    METRICS,
     DesignProblem,
-    evaluate_designs,
+    evaluate_points,
+    feasible,
+    nominal_vehicle,
     nondominated,
     optimize,
+    parse_constraint,
     pareto_polish,
+    point_statistics,
 )
-from qcm_jax.vehicle import stiffness_damping
 
 __all__ = ["problem_from_settings", "run_nsga", "grid_front", "optimize_study", "hypervolume"]
 
@@ -30,13 +36,43 @@ CHECKPOINT = "checkpoint.npz"
 CHECKPOINT_ONE_ROAD = "checkpoint_one_road.npz"
 
 
+def space_from_settings(settings: dict) -> DesignSpace:
+    """The design variables of ``settings``: ``optimize.vary`` (``NAME=LO:HI`` each), or the
+    paper's (f_ns, ξ_s) box from ``optimize.fn_min`` … ``xi_max``; the suspension values left
+    fixed come from the ``design`` section (one value each)."""
+    o, d = settings["optimize"], settings["design"]
+    if o["vary"]:
+        variables = tuple(parse_vary(v) for v in o["vary"])
+    else:
+        for name in ("fn", "xi"):
+            if o[f"{name}_min"] >= o[f"{name}_max"]:
+                raise ValueError(f"{name}_min = {o[f'{name}_min']:g} must be below "
+                                 f"{name}_max = {o[f'{name}_max']:g}")
+        variables = (("fn", o["fn_min"], o["fn_max"]), ("xi", o["xi_min"], o["xi_max"]))
+    names = [v[0] for v in variables]
+    fixed = []
+    for part, spellings in (("stiffness", ("ks", "fn")), ("damping", ("bs", "xi"))):
+        if any(n in names for n in spellings):
+            continue
+        for key in spellings:  # k_s / b_s, when given, beat the f_ns / ξ_s defaults
+            if d[key]:
+                if len(d[key]) != 1:
+                    raise ValueError(f"{key} = {d[key]}: the fixed suspension {part} of an "
+                                     "optimization takes one value")
+                fixed.append((key, float(d[key][0])))
+                break
+    return DesignSpace(variables=variables, fixed=tuple(fixed))
+
+
 def problem_from_settings(settings: dict, *, n_seeds: int | None = None) -> DesignProblem:
     """The :class:`~qcm_jax.optimize.DesignProblem` that ``settings`` describe."""
     o, s = settings["optimize"], settings["simulation"]
     return DesignProblem(
         scenario=sc_lib.build_scenario(settings),
-        fn_bounds=(o["fn_min"], o["fn_max"]),
-        xi_bounds=(o["xi_min"], o["xi_max"]),
+        space=space_from_settings(settings),
+        objectives=tuple(o["objectives"]),
+        constraints=tuple(parse_constraint(c) for c in o["constraints"]),
+        cases=tuple(cases_lib.parse_load(c) for c in o["load"]),
         n_seeds=s["seeds"] if n_seeds is None else n_seeds,
         statistic=o["statistic"],
         quantile=o["quantile"],
@@ -47,28 +83,29 @@ def problem_from_settings(settings: dict, *, n_seeds: int | None = None) -> Desi
 
 
 def hypervolume(f, ref) -> float:
-    """Exact 2-D hypervolume (m/s²·N) of the points ``f (n, 2)`` against ``ref (2,)``."""
+    """Exact hypervolume of the points ``f (n, m)`` against ``ref (m,)``, in the product of
+    the objectives' units (:func:`qcm_jax.nsga2.hypervolume`; an empty set has 0)."""
     f = np.asarray(f, np.float64)
     if f.size == 0:
         return 0.0
-    return float(nsga2.hypervolume_2d(f, np.asarray(ref, np.float64)))
-
-
-def _statistic(values: np.ndarray, problem: DesignProblem) -> np.ndarray:
-    if problem.statistic == "mean" or values.shape[0] == 1:
-        return values.mean(0)
-    return np.quantile(values, problem.quantile, axis=0)
+    return float(nsga2.hypervolume(f, np.asarray(ref, np.float64)))
 
 
 def evaluate_front(problem: DesignProblem, seeds, x):
-    """Objectives of designs ``x (n, 2)`` by :func:`simulate`: (stat f (n, 2), per-seed sd)."""
-    m = evaluate_designs(problem.scenario, x[:, 0], x[:, 1], seeds, method=problem.method,
-                         dtype=np.dtype(problem.dtype))
-    acc = np.asarray(m.acc_rms, np.float64)
-    fdyn = np.asarray(m.fdyn_rms, np.float64)
-    f = np.stack([_statistic(acc, problem), _statistic(fdyn, problem)], -1)
-    sd = np.stack([acc.std(0), fdyn.std(0)], -1)
-    return f, sd
+    """Design points ``x (n, d)`` by :func:`simulate` in every load case.
+
+    Returns:
+        ``(f (n, m), sd (n, m), stats, sds)``: the objectives' statistics and their standard
+        deviations over roads × cases, and both for every metric (``{metric: (n,)}``).
+    """
+    m = evaluate_points(problem, seeds, x)
+    stats = point_statistics(problem, m)
+    sds = {name: np.asarray(getattr(m, name), np.float64).reshape(-1, len(x)).std(0)
+           for name in METRICS}
+    stats = {k: np.asarray(v, np.float64) for k, v in stats.items()}
+    f = np.stack([stats[k] for k in problem.objectives], -1)
+    sd = np.stack([sds[k] for k in problem.objectives], -1)
+    return f, sd, stats, sds
 
 
 def run_nsga(problem, seeds, *, pop_size, n_generations, ga_seed, checkpoint: Path | None,
@@ -111,32 +148,49 @@ def run_nsga(problem, seeds, *, pop_size, n_generations, ga_seed, checkpoint: Pa
     return result, history
 
 
+def grid_points(problem: DesignProblem, n_fn: int = 300, n_xi: int = 160) -> np.ndarray:
+    """A dense grid over the problem's box, ``(N, d)``: ``n_fn × n_xi`` points for two
+    variables (the first varying slowest), about as many for any other number of them."""
+    space = problem.space
+    d = len(space.names)
+    counts = [n_fn, n_xi] if d == 2 else [max(2, int(round((n_fn * n_xi) ** (1 / d))))] * d
+    axes = [np.linspace(lo, hi, n) for (_, lo, hi), n in zip(space.variables, counts)]
+    mesh = np.meshgrid(*axes, indexing="ij")
+    return np.stack([g.ravel() for g in mesh], -1)
+
+
 def grid_front(problem: DesignProblem, seeds, n_fn: int = 300, n_xi: int = 160):
-    """Non-dominated subset of a dense grid sweep of the same problem: (x, f, n_designs)."""
-    fn = np.linspace(*problem.fn_bounds, n_fn)
-    xi = np.linspace(*problem.xi_bounds, n_xi)
-    F, X = np.meshgrid(fn, xi, indexing="ij")
-    x = np.stack([F.ravel(), X.ravel()], -1)
-    f, _ = evaluate_front(problem, seeds, x)
-    if problem.constrained:
-        limit = criteria.safety_limit(problem.scenario.vehicle.static_load)
-        ok = (f[:, 0] < criteria.COMFORT_LIMIT) & (f[:, 1] < limit)
-        x, f = x[ok], f[ok]
+    """Feasible non-dominated subset of a dense grid of the same problem:
+    ``(x, f, n_designs)`` sorted by the first objective."""
+    x = grid_points(problem, n_fn, n_xi)
+    f, _, stats, _ = evaluate_front(problem, seeds, x)
+    ok = feasible(problem, x, stats)
+    x, f = x[ok], f[ok]
     mask = nondominated(f)
-    order = np.argsort(f[mask, 0])
-    return x[mask][order], f[mask][order], F.size
+    order = np.argsort(f[mask, 0], kind="stable")
+    return x[mask][order], f[mask][order], len(ok)
 
 
-def _front_columns(problem, x, f, sd, polished):
-    k_s, b_s = stiffness_damping(problem.scenario.vehicle.sprung_mass, x[:, 0], x[:, 1])
-    static = problem.scenario.vehicle.static_load
-    return {
-        "f_ns": x[:, 0], "xi": x[:, 1], "k_s": k_s, "b_s": b_s,
-        "acc_rms": f[:, 0], "fdyn_rms": f[:, 1],
-        "safety_margin": criteria.safety_margin(f[:, 1], static),
-        "comfort": criteria.comfort_label(f[:, 0]),
-        "acc_rms_sd": sd[:, 0], "fdyn_rms_sd": sd[:, 1], "polished": polished,
-    }
+def _front_columns(problem, x, stats, sds, polished):
+    """pareto.csv: the varied vehicle parameters, the suspension (f_ns, ξ_s at the nominal
+    sprung mass, k_s, b_s), every metric an objective or constraint names (acc_rms and
+    fdyn_rms always), the paper's criteria and the standard deviations."""
+    vehicle = nominal_vehicle(problem, x)
+    k_s, b_s = hardware(problem.space, x, vehicle.sprung_mass)
+    cols = suspension_columns(k_s, b_s, vehicle.sprung_mass)
+    for name in problem.space.names:
+        if name in vehicle._fields:
+            cols[name] = np.asarray(getattr(vehicle, name), np.float64)
+    named = set(problem.objectives) | {c[0] for c in problem.constraints} | \
+        {"acc_rms", "fdyn_rms"}
+    shown = [m for m in METRICS if m in named]
+    cols.update({m: stats[m] for m in shown})
+    static = np.asarray(vehicle.static_load, np.float64)
+    cols["safety_margin"] = 1.0 - stats["fdyn_rms"] / static
+    cols["comfort"] = criteria.comfort_label(stats["acc_rms"])
+    cols.update({f"{m}_sd": sds[m] for m in shown})
+    cols["polished"] = polished
+    return cols
 
 
 def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, grid=(300, 160),
@@ -174,50 +228,60 @@ def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, gr
             on_generation=progress,
         )
         x = np.asarray(result.x, np.float64)
-        f, sd = evaluate_front(prob, sd_seeds, x)
-        fronts[name] = dict(x=x, f=f, sd=sd, history=history, problem=prob, seeds=sd_seeds)
+        f, sd, stats, sds = evaluate_front(prob, sd_seeds, x)
+        fronts[name] = dict(x=x, f=f, sd=sd, stats=stats, sds=sds, history=history,
+                            problem=prob, seeds=sd_seeds)
     main = fronts["main"]
-    x, f, sd = main["x"], main["f"], main["sd"]
+    x, f, stats, sds = main["x"], main["f"], main["stats"], main["sds"]
     polished = np.zeros(len(x), bool)
     hv_info = {}
     ref_grid = gf = None
     if grid is not None:
         _, gf, n_grid = grid_front(problem, seeds, *grid)
-        ref_grid = gf.max(axis=0) * 1.1
-        hv_info.update(grid_designs=int(n_grid), grid_front_points=int(len(gf)),
-                       hv_grid=hypervolume(gf, ref_grid))
+        if len(gf):
+            ref_grid = gf.max(axis=0) * 1.1
+            hv_info.update(grid_designs=int(n_grid), grid_front_points=int(len(gf)),
+                           hv_grid=hypervolume(gf, ref_grid))
     ref = ref_grid if ref_grid is not None else f.max(axis=0) * 1.1
     hv_info["hv_nsga2"] = hypervolume(f, ref)
-    if polish:
+    if polish and len(problem.objectives) == 2:
         x2, _, moved = pareto_polish(problem, seeds, x, f)
-        f2, sd2 = evaluate_front(problem, seeds, x2)
+        f2, _, stats2, sds2 = evaluate_front(problem, seeds, x2)
         # keep a move only if, re-evaluated exactly as the rest, it still dominates
-        keep = moved & (f2 <= f).all(1) & (f2 < f).any(1)
-        x, f, sd = np.where(keep[:, None], x2, x), np.where(keep[:, None], f2, f), \
-            np.where(keep[:, None], sd2, sd)
+        keep = moved & (f2 <= f).all(1) & (f2 < f).any(1) & feasible(problem, x2, stats2)
+        x, f = np.where(keep[:, None], x2, x), np.where(keep[:, None], f2, f)
+        stats = {k: np.where(keep, stats2[k], v) for k, v in stats.items()}
+        sds = {k: np.where(keep, sds2[k], v) for k, v in sds.items()}
         polished = keep
         hv_info["hv_polished"] = hypervolume(f, ref)
         hv_info["polished_points"] = int(keep.sum())
     mask = nondominated(f)
-    order = np.argsort(f[mask, 0], kind="stable")
-    x, f, sd, polished = x[mask][order], f[mask][order], sd[mask][order], polished[mask][order]
+    order = np.flatnonzero(mask)[np.argsort(f[mask, 0], kind="stable")]
+    x, f, polished = x[order], f[order], polished[order]
+    stats = {k: v[order] for k, v in stats.items()}
+    sds = {k: v[order] for k, v in sds.items()}
     hv_info["hv_final"] = hypervolume(f, ref)
     hv_info["ref_point"] = [float(r) for r in ref]
     if "hv_grid" in hv_info:
         hv_info["hv_ratio_to_grid"] = hv_info["hv_final"] / hv_info["hv_grid"]
-    pareto = _front_columns(problem, x, f, sd, polished)
+    pareto = _front_columns(problem, x, stats, sds, polished)
 
-    base = problem.scenario
-    dtype = np.dtype(problem.dtype)
+    # Table 5: the front's hardware under the paper's severe conditions, at the nominal case.
+    base = cases_lib.case_scenario(problem.scenario, cases_lib.case_grid(problem.cases)[0])
+    vehicle = nominal_vehicle(problem, x)
+    own = vehicle if any(np.ndim(v) for v in vehicle) else None
     evals = selection.evaluate_conditions(base, pareto["k_s"], pareto["b_s"], seeds,
-                                          method=problem.method, dtype=dtype)
+                                          method=problem.method, dtype=np.dtype(problem.dtype),
+                                          vehicle=own)
     t5, best, rule = selection.table5_columns(pareto["f_ns"], pareto["xi"], pareto["k_s"],
-                                              pareto["b_s"], evals, base.vehicle.static_load)
+                                              pareto["b_s"], evals, vehicle.static_load)
     recommended = {k: float(pareto[k][best]) for k in ("f_ns", "xi", "k_s", "b_s")}
+    recommended.update({k: float(pareto[k][best]) for k in problem.space.names
+                        if k in vehicle._fields})
     summary = {
         "front_points": int(len(x)), "recommended": recommended, "rule": rule,
         "hypervolume": hv_info, "seconds": time.perf_counter() - t_start,
-        "recommended_row": int(best) + 1,
+        "recommended_row": int(best) + 1, "objectives": list(problem.objectives),
     }
     if out is not None:
         history = main["history"]
@@ -226,8 +290,11 @@ def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, gr
         io.write_csv(out / "table5.csv", t5)
         io.atomic_write_text(out / "table5.md", _table5_markdown(t5, best, rule, base))
         if figures:
-            _pareto_figure(out, fronts, f, gf, recommended, settings, best,
-                           criteria.safety_limit(base.vehicle.static_load))
+            if tuple(problem.objectives) == ("acc_rms", "fdyn_rms"):
+                _pareto_figure(out, fronts, f, gf, recommended, settings, best,
+                               criteria.safety_limit(base.vehicle.static_load))
+            else:
+                _objectives_figure(out, problem, f, gf, best, settings, main["history"])
         meta_out = {**meta, "summary": summary}
         io.write_json(out / "run.json", meta_out)
         io.write_json(out / "meta.json", meta)
@@ -259,11 +326,30 @@ def _pareto_figure(out, fronts, f, gf, recommended, settings, best, fdyn_limit):
     fig = plots.plot_pareto(curves, reference=reference, highlight=highlight,
                             title=title, fdyn_limit=fdyn_limit)
     io.save_figure(fig, out / "fig8_pareto.png")
-    h = fronts["main"]["history"]
+    _history_figure(out, fronts["main"]["history"], title)
+
+
+def _history_figure(out, h, title):
+    from qcm_jax import plots
+
     if len(h["generation"]):
         fig = plots.plot_history(h["generation"], h["hypervolume"], h["n_fronts"],
                                  title=f"NSGA-II convergence: {title}")
         io.save_figure(fig, out / "history.png")
+
+
+def _objectives_figure(out, problem, f, gf, best, settings, history):
+    from qcm_jax import plots
+
+    o = settings["optimize"]
+    cases = f", {len(cases_lib.case_grid(problem.cases))} load cases" if problem.cases else ""
+    title = (f"{o['statistic']} over {problem.n_seeds} road(s){cases}; pop {o['pop']}, "
+             f"{o['generations']} generations")
+    reference = None if gf is None or not len(gf) else ("dense grid's front", gf)
+    fig = plots.plot_objectives(f, problem.objectives, reference=reference,
+                                highlight=("recommended (Table 5 rule)", f[best]), title=title)
+    io.save_figure(fig, out / "fig8_pareto.png")
+    _history_figure(out, history, title)
 
 
 def _table5_markdown(t5, best, rule, base) -> str:

@@ -46,7 +46,7 @@ __all__ = [
 ]
 
 DIMS = ("speed", "road_k", "seed", "f_ns", "xi")
-METRICS = ("acc_rms", "fdyn_rms", "travel_rms", "fdyn_max", "liftoff_fraction")
+METRICS = ("acc_rms", "fdyn_rms", "travel_rms", "fdyn_max", "travel_max", "liftoff_fraction")
 STATISTICS = ("mean", "std", "p05", "p50", "p95")
 CHECKPOINT_DIR = "checkpoint"  # inside a sweep's output folder, removed when it is finished
 _HEADER = "sweep.npz"  # the run's identity; the blocks are block_NNNNNN.npz beside it

@@ -44,6 +44,7 @@ def simulation_columns(metrics, fn, xi, k_s, b_s, seeds, *, speed, road_k, stati
         "fdyn_rms": fdyn,
         "travel_rms": field("travel_rms"),
         "fdyn_max": field("fdyn_max"),
+        "travel_max": field("travel_max"),
         "liftoff_fraction": field("liftoff_fraction"),
         "safety_margin": criteria.safety_margin(fdyn, static_force),
         "comfort": criteria.comfort_label(acc),

@@ -142,6 +142,8 @@ class Metrics(NamedTuple):
         fdyn_rms: RMS dynamic tyre force F_dyn, N.
         travel_rms: RMS suspension travel z_s − z_p, m.
         fdyn_max: max |F_dyn| over the window, N (NaN from the spectral method).
+        travel_max: max |z_s − z_p| over the window, m: the rattle space the suspension needs
+            (NaN from the spectral method).
         liftoff_fraction: fraction of samples with F_stat + F_dyn < 0 (NaN from spectral).
         status: ``STATUS_OK`` or ``STATUS_NONFINITE`` (a NaN/inf appeared in the simulation).
     """
@@ -150,6 +152,7 @@ class Metrics(NamedTuple):
     fdyn_rms: jax.Array
     travel_rms: jax.Array
     fdyn_max: jax.Array
+    travel_max: jax.Array
     liftoff_fraction: jax.Array
     status: jax.Array
 

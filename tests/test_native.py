@@ -80,18 +80,18 @@ def test_native_result_independent_of_batch_position_roads_and_threads(monkeypat
 
     # Reference: every simulation alone (one lane, one road).
     ref = np.stack([np.stack([stats([d], [r])[:, 0] for d in range(37)], -1) for r in range(3)],
-                   1)  # (5, roads, designs)
+                   1)  # (6, roads, designs)
     grid_of = np.repeat(np.arange(3), 37)
     cols = np.tile(np.arange(37), 3)
     for threads in (1, 2, 5):
         monkeypatch.setattr(native, "threads", lambda t=threads: t)
-        np.testing.assert_array_equal(stats(cols, grid_of), ref.reshape(5, -1))
+        np.testing.assert_array_equal(stats(cols, grid_of), ref.reshape(6, -1))
         mixed = np.random.default_rng(threads).permutation(cols.size)
         np.testing.assert_array_equal(stats(cols[mixed], grid_of[mixed]),
-                                      ref.reshape(5, -1)[:, mixed])
+                                      ref.reshape(6, -1)[:, mixed])
         np.testing.assert_array_equal(stats(slice(20, 25), [2] * 5), ref[:, 2, 20:25])
     longer = np.pad(roads, ((0, 0), (0, 100)), constant_values=np.nan)
-    np.testing.assert_array_equal(stats(cols, grid_of, longer), ref.reshape(5, -1))
+    np.testing.assert_array_equal(stats(cols, grid_of, longer), ref.reshape(6, -1))
 
 
 @needs_native

@@ -115,9 +115,9 @@ def test_reproduce_writes_everything(tmp_path, capsys):
             assert f"{c}_{cond}" in header
 
 
-def test_nsga_objective_is_the_traced_objective_and_simulate_bit_for_bit():
-    # NSGA-II's objective calls simulate's compiled programs back from its own program; the
-    # polish traces the simulator. Same numbers, and those of simulate itself.
+def test_nsga_objective_is_simulate_bit_for_bit():
+    # NSGA-II's objective traces the simulator (each design × road one lane of the kernel):
+    # the numbers of simulate itself, bit for bit.
     import jax
 
     from qcm_jax.simulate import simulate
@@ -128,10 +128,7 @@ def test_nsga_objective_is_the_traced_objective_and_simulate_bit_for_bit():
     x = jnp.array([[1.3, 0.25], [2.2, 0.6], [3.7, 0.11]], jnp.float32)
     args = objective_args(problem, [0, 1, 2])
     traced, _ = make_objective(problem)
-    host, _ = make_objective(problem, differentiable=False)
-    a = np.asarray(jax.jit(traced)(x, args))
-    b = np.asarray(jax.jit(host)(x, args))
-    np.testing.assert_array_equal(a, b)
+    b = np.asarray(jax.jit(traced)(x, args))
     k_s, b_s = stiffness_damping(250.0, np.asarray(x[:, 0]), np.asarray(x[:, 1]))  # float32
     m = simulate(short, k_s, b_s, [0, 1, 2])
     np.testing.assert_array_equal(b[:, 0], np.asarray(jnp.mean(m.acc_rms, axis=0)))

@@ -112,8 +112,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--force", action="store_true", help="overwrite an existing figure")
         p.set_defaults(handler=handler)
 
-    p = sub.add_parser("optimize", help="NSGA-II over (f_ns, ξ_s): Pareto front, Table 5")
-    _add_flags(p, _SCENARIO_FLAGS + _SINGLE_ROAD + _OPTIMIZE)
+    p = sub.add_parser("optimize", help="NSGA-II over (f_ns, ξ_s) or any design variables: "
+                       "Pareto front, Table 5")
+    _add_flags(p, _SCENARIO_FLAGS + _SINGLE_ROAD + _DESIGN + _OPTIMIZE)
     _common(p)
     p.add_argument("--resume", metavar="DIR", help="continue an interrupted run in DIR")
     p.add_argument("--allow-other-version", action="store_true",

@@ -83,6 +83,17 @@ _OPTIMIZE = [
     ("--checkpoint-every", "optimize", "checkpoint_every", "scalar", "generations (10)"),
     ("--grid-fn", "optimize", "grid_fn", "scalar", "reference grid: f_ns points (300; 0 = none)"),
     ("--grid-xi", "optimize", "grid_xi", "scalar", "reference grid: ξ_s points (160)"),
+    ("--vary", "optimize", "vary", "strings",
+     "design variables NAME=LO:HI: fn xi ks bs sprung_mass unsprung_mass tyre_stiffness "
+     "(fn=1:4 xi=0.1:0.9); what is not varied is fixed by --fn/--xi/--ks/--bs"),
+    ("--objectives", "optimize", "objectives", "strings",
+     "2 or 3 of acc_rms fdyn_rms travel_rms fdyn_max travel_max liftoff_fraction "
+     "(acc_rms fdyn_rms)"),
+    ("--constraint", "optimize", "constraints", "repeat",
+     "METRIC<=VALUE or METRIC>=VALUE in SI units, repeatable (e.g. 'travel_max<=0.08')"),
+    ("--load", "optimize", "load", "repeat",
+     "load cases NAME=V1,V2,... (sprung_mass unsprung_mass tyre_stiffness speed road_k), "
+     "repeatable: their grid; the first values are the nominal case"),
 ]
 
 
@@ -92,8 +103,11 @@ def _dest(flag: str) -> str:
 
 def _add_flags(parser, table) -> None:
     for flag, _section, _key, kind, help_ in table:
-        if kind == "list":
+        if kind in ("list", "strings"):
             parser.add_argument(flag, dest=_dest(flag), nargs="+", metavar="V", help=help_)
+        elif kind == "repeat":
+            parser.add_argument(flag, dest=_dest(flag), action="extend", nargs="+",
+                                metavar="V", help=help_)
         else:
             parser.add_argument(flag, dest=_dest(flag), metavar="V", help=help_)
 
@@ -176,6 +190,8 @@ def _settings(args, tables, base: dict | None = None) -> dict:
                 value = parse_values(flag, raw)
                 if not value:
                     raise UsageError(f"{flag}: no values given")
+            elif kind in ("strings", "repeat"):
+                value = [str(v) for v in raw]
             else:
                 value = _convert(flag, raw, field)
             overrides.setdefault(section, {})[key] = config.check_value(field, value, flag)

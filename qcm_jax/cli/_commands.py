@@ -377,7 +377,7 @@ def _resume_settings(args, given: bool) -> dict:
     if given:
         # The given flags on top of the run's own settings (or of --config): only what the
         # user asked for can differ, not every setting left at its default.
-        settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _OPTIMIZE],
+        settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN, _OPTIMIZE],
                              base=saved_settings)
         if args.constrained:
             settings["optimize"]["constrained"] = True
@@ -400,7 +400,7 @@ def _cmd_optimize(args) -> int:
     from qcm_jax import io, study
     from qcm_jax.progress import Progress
 
-    settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _OPTIMIZE])
+    settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN, _OPTIMIZE])
     if args.constrained:
         settings["optimize"]["constrained"] = True
     if args.no_polish:
@@ -408,7 +408,7 @@ def _cmd_optimize(args) -> int:
     if args.no_grid:
         settings["optimize"]["grid_fn"] = settings["optimize"]["grid_xi"] = 0
     given = any(getattr(args, _dest(f[0]), None) is not None
-                for f in _SCENARIO_FLAGS + _SINGLE_ROAD + _OPTIMIZE) or bool(args.config)
+                for f in _SCENARIO_FLAGS + _SINGLE_ROAD + _DESIGN + _OPTIMIZE) or bool(args.config)
     if args.resume:
         if args.out and Path(args.out) != Path(args.resume):
             raise UsageError("--resume DIR writes into DIR; leave out --out (or give the same)")

@@ -6,7 +6,7 @@
 //     ξ_0 = −B_1 u_0,   y_k = C ξ_k + (C B_1 + D) u_k,   ξ_{k+1} = A_d ξ_k + (A_d B_1 + B_0) u_k,
 //
 // and, over the measured samples n_settle ≤ k < n_valid, the running statistics Σ y_m² (every
-// output), max |F_dyn| and the number of samples with F_dyn < −F_stat. What differs is where
+// output), max |F_dyn|, the number of samples with F_dyn < −F_stat and max |travel|. What differs is where
 // the state lives: XLA:CPU compiles the scan body into one loop per carried array, so every
 // time step reloads the whole carry and every coefficient from cache; here W simulations (one
 // SIMD vector: 16 float32 or 8 float64 lanes) are advanced through all time steps with the
@@ -32,7 +32,7 @@
 //          coef (K, S) with rows, in order, A_d (N×N, row-major), g = A_d B_1 + B_0 (N),
 //          B_1 (N), C (M×N, row-major), C B_1 + D (M), F_stat (1);
 //          sizes (2,) int32: n_settle (samples advanced, not measured), n_valid (samples used).
-// Output:  stats (M + 2, S): Σ y_0², …, Σ y_{M−1}², max |F_dyn|, lift-off count.
+// Output:  stats (M + 3, S): Σ y_0², …, Σ y_{M−1}², max |F_dyn|, lift-off count, max |travel|.
 // Attribute: threads.
 
 #include <algorithm>
@@ -56,8 +56,8 @@ namespace {
 constexpr int N = QCM_N;
 constexpr int M = QCM_M;
 constexpr unsigned long long CMASK = QCM_CMASK;
-constexpr int kFdyn = 1;
-constexpr int kStats = M + 2;
+constexpr int kFdyn = 1, kTravel = 2;
+constexpr int kStats = M + 3;
 // Row offsets in coef.
 constexpr int kA = 0, kG = N * N, kB1 = kG + N, kC = kB1 + N, kDu = kC + M * N;
 constexpr int kFstat = kDu + M;
@@ -106,6 +106,7 @@ void run_block(const T* roads, int64_t n_t, const int32_t* road_of, const T* coe
 
   V sums[M] = {};
   V fmax = {};
+  V tmax = {};
   IV lift = {};
 
   auto advance = [&](V ut) {
@@ -133,6 +134,10 @@ void run_block(const T* roads, int64_t n_t, const int32_t* road_of, const T* coe
         fmax = fmax >= a ? fmax : a;  // a NaN propagates
         lift -= (y < threshold);      // true is −1
       }
+      if (m == kTravel) {
+        V a = y < 0 ? -y : y;
+        tmax = tmax >= a ? tmax : a;
+      }
     }
     advance(ut);
   };
@@ -159,6 +164,7 @@ void run_block(const T* roads, int64_t n_t, const int32_t* road_of, const T* coe
     for (int m = 0; m < M; ++m) o[m * n_sims] = sums[m][l];
     o[M * n_sims] = fmax[l];
     o[(M + 1) * n_sims] = static_cast<T>(lift[l]);
+    o[(M + 2) * n_sims] = tmax[l];
   }
 }
 
