@@ -169,6 +169,9 @@ def validate_problem(problem: DesignProblem) -> None:
     if problem.method not in ("time", "spectral"):
         raise ValueError(f"method = {problem.method!r}: expected time or spectral")
     cases_lib.validate_cases(problem.cases)
+    if getattr(sc.road, "profile", None) is not None and any(c[0] == "road_k"
+                                                             for c in problem.cases):
+        raise ValueError("load road_k: a measured road (road file) has no K to vary")
     both = set(problem.space.names) & {c[0] for c in problem.cases}
     if both:
         name = sorted(both)[0]

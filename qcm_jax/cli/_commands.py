@@ -51,14 +51,22 @@ def _check_simulation_sizes(settings, scenario) -> int:
     return s["seeds"] * _n_designs(settings)
 
 
-def _check_optimize_sizes(settings, grid) -> None:
-    """optimize's sizes (qcm_jax.limits): the population over every road, the grid sweep."""
-    from qcm_jax import limits, scenario as sc
+def _check_optimize_sizes(settings, grid, problem) -> None:
+    """optimize's sizes (qcm_jax.limits): the population over every road of every load case
+    (the slowest speed's roads are the longest), the grid sweep."""
+    import math
+
+    from qcm_jax import cases, limits
 
     s, o = settings["simulation"], settings["optimize"]
     limits.check_seed_range(s["seed"], s["seeds"])
-    limits.check_optimization(sc.build_scenario(settings), o["pop"], o["generations"],
-                              s["seeds"], grid, method=s["method"])
+    n_cases = math.prod(len(values) for _, values in problem.cases)
+    limits.check_count("load cases", n_cases, limit=1 << 16,
+                       hint="give fewer values to --load")
+    slowest = min((cases.case_scenario(problem.scenario, c)
+                   for c in cases.case_grid(problem.cases)), key=lambda sc: sc.speed)
+    limits.check_optimization(slowest, o["pop"], o["generations"], s["seeds"] * n_cases,
+                              grid, method=s["method"])
 
 
 def _cmd_simulate(args) -> int:
@@ -420,8 +428,9 @@ def _cmd_optimize(args) -> int:
     from qcm_jax.optimize import validate_problem
 
     with input_errors():
-        _check_optimize_sizes(settings, None if args.no_grid else _grid(settings))
-        validate_problem(study.problem_from_settings(settings))
+        problem = study.problem_from_settings(settings)
+        _check_optimize_sizes(settings, None if args.no_grid else _grid(settings), problem)
+        validate_problem(problem)
         if out_dir is not None and not args.resume and _writer():
             io.check_out_dir(out_dir, force=args.force)
     o = settings["optimize"]
@@ -470,9 +479,10 @@ def _cmd_reproduce(args) -> int:
     settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _OPTIMIZE])
     _enable_x64(settings)
     with input_errors():
-        _check_optimize_sizes(settings, _grid(settings))
+        problem = problem_from_settings(settings)
+        _check_optimize_sizes(settings, _grid(settings), problem)
         check_grid_size(1005 * settings["simulation"]["seeds"], settings["simulation"]["seeds"])
-        validate_problem(problem_from_settings(settings))
+        validate_problem(problem)
         if _writer():
             files.check_out_dir(args.out, force=args.force)
     if _writer():
@@ -526,8 +536,9 @@ def _cmd_config(args) -> int:
     from qcm_jax.study import problem_from_settings
 
     with input_errors():
-        _check_optimize_sizes(settings, _grid(settings))
-        validate_problem(problem_from_settings(settings))
+        problem = problem_from_settings(settings)
+        _check_optimize_sizes(settings, _grid(settings), problem)
+        validate_problem(problem)
     sys.stdout.write(config.format_scenario(settings, scenario.SCHEMA,
                                             header="effective settings (qcm-jax config)"))
     return 0
