@@ -436,6 +436,14 @@ def nondominated(f: np.ndarray) -> np.ndarray:
     if idx.size == 0:
         return mask
     order = idx[np.lexsort(f[idx].T[::-1])]
+    if f.shape[1] == 2:  # sorted by (f_1, f_2): kept where f_2 beats every earlier row's
+        g = f[order]
+        first = np.r_[True, (g[1:] != g[:-1]).any(axis=1)]  # the first of equal rows
+        best = np.minimum.accumulate(np.r_[np.inf, g[:-1, 1]])  # min f_2 of earlier rows
+        group = np.cumsum(first) - 1  # equal rows share their first row's verdict
+        strict = (g[:, 1] < best) & first
+        mask[order] = strict[np.flatnonzero(first)][group]
+        return mask
     kept = np.zeros((0, f.shape[1]))
     block = 512
     for b0 in range(0, len(order), block):

@@ -406,6 +406,7 @@ def _grid(settings):
 
 def _cmd_optimize(args) -> int:
     from qcm_jax import io, study
+    from qcm_jax.optimize import METRICS
     from qcm_jax.progress import Progress
 
     settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN, _OPTIMIZE])
@@ -460,9 +461,12 @@ def _cmd_optimize(args) -> int:
               f"k_s = {r['k_s']:.0f} N/m, b_s = {r['b_s']:.0f} N·s/m")
         from qcm_jax.tables import format_table
 
-        print(format_table(summary["pareto"], ["f_ns", "xi", "k_s", "b_s", "acc_rms",
-                                               "fdyn_rms", "safety_margin", "comfort"],
-                           max_rows=30, more="all in pareto.csv" if out_dir else "use --out"))
+        pareto = summary["pareto"]
+        shown = ["f_ns", "xi", "k_s", "b_s"] + [c for c in pareto if c in (
+            "sprung_mass", "unsprung_mass", "tyre_stiffness")] + [
+            c for c in pareto if c in METRICS] + ["safety_margin", "comfort"]
+        print(format_table(pareto, shown, max_rows=30,
+                           more="all in pareto.csv" if out_dir else "use --out"))
     return 0
 
 
