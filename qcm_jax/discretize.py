@@ -31,16 +31,17 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from qcm_jax.types import HOLDS, LANES
+
 __all__ = ["Discrete", "discretize", "expm", "HOLDS"]
 
-HOLDS = ("foh", "zoh")
 # Taylor degree 18 on ‖X‖₁ ≤ 1: the remainder Σ_{k>18} 1/k! ≈ 8e-18 is below float64's
 # half-ulp; evaluated Paterson–Stockmeyer style in 7 products (X², X³, X⁴, then Horner in X⁴).
 _DEGREE = 18
 _THETA = 1.0
 _TAYLOR = [1.0 / math.factorial(k) for k in range(_DEGREE + 1)]
 MAX_SQUARINGS = 16  # as jax.scipy.linalg.expm: ‖X‖₁ up to 65,536, NaN beyond
-_LANES = 16  # batches are padded to whole SIMD vectors: every matrix takes the same code
+_LANES = LANES  # batches are padded to whole SIMD vectors: every matrix takes the same code
 
 
 class Discrete(NamedTuple):

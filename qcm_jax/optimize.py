@@ -46,7 +46,7 @@ from qcm_jax.simulate import (
     validate_scenario,
 )
 from qcm_jax.spectral import harmonic_frequencies_hz, spectral_rms
-from qcm_jax.types import Metrics
+from qcm_jax.types import METHODS, METRIC_NAMES, Metrics
 from qcm_jax.vehicle import stiffness_damping
 
 __all__ = ["METRICS", "DesignProblem", "Front", "evaluate_designs", "evaluate_points",
@@ -55,7 +55,7 @@ __all__ = ["METRICS", "DesignProblem", "Front", "evaluate_designs", "evaluate_po
            "nominal_vehicle"]
 
 # Metrics an objective or a constraint may name (all minimized as objectives).
-METRICS = ("acc_rms", "fdyn_rms", "travel_rms", "fdyn_max", "travel_max", "liftoff_fraction")
+METRICS = METRIC_NAMES
 SPECTRAL_METRICS = ("acc_rms", "fdyn_rms", "travel_rms")  # the others need a time history
 OPERATORS = ("<=", ">=")
 
@@ -166,8 +166,8 @@ def validate_problem(problem: DesignProblem) -> None:
                          f"{', '.join(cases_lib.STATISTICS)}")
     if not 0 < problem.quantile < 1:
         raise ValueError(f"quantile = {problem.quantile:g}: must be in (0, 1)")
-    if problem.method not in ("time", "spectral"):
-        raise ValueError(f"method = {problem.method!r}: expected time or spectral")
+    if problem.method not in METHODS:
+        raise ValueError(f"method = {problem.method!r}: expected {' or '.join(METHODS)}")
     cases_lib.validate_cases(problem.cases)
     if getattr(sc.road, "profile", None) is not None and any(c[0] == "road_k"
                                                              for c in problem.cases):

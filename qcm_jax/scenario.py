@@ -11,21 +11,19 @@ from __future__ import annotations
 import numpy as np
 
 from qcm_jax import profiles
+from qcm_jax.cases import STATISTICS
 from qcm_jax.config import Field, default_scenario, validate_scenario
 from qcm_jax.errors import InputError
 from qcm_jax.road import RoadSpec
 from qcm_jax.simulate import Scenario
+from qcm_jax.types import (COMFORTS, HOLDS, ISO_CLASSES, METHODS, METRIC_NAMES,
+                           TRANSIENTS)
 from qcm_jax.vehicle import Vehicle, stiffness_damping
 
 __all__ = ["SCHEMA", "defaults", "build_scenario", "design_grid", "road_seeds", "check",
            "check_road_file"]
 
-_CHOICES = {
-    "method": ("time", "spectral"),
-    "hold": ("foh", "zoh"),
-    "transient": ("include", "discard"),
-    "comfort": ("unweighted", "weighted"),
-}
+_CHOICES = {"method": METHODS, "hold": HOLDS, "transient": TRANSIENTS, "comfort": COMFORTS}
 
 SCHEMA = {
     "vehicle": {
@@ -43,7 +41,7 @@ SCHEMA = {
         "k": Field("float", 2.0, "eq. 15 class constant K (Table 3; the paper uses 2 and 3)",
                    minimum=-10, maximum=20),
         "iso_class": Field("str", "", "ISO 8608 class A–H (geometric mean); empty = use k",
-                           choices=("", *"ABCDEFGH")),
+                           choices=("", *ISO_CLASSES)),
         "length": Field("float", 250.0, "road length L, m (Table 4)", gt=0),
         "n_max": Field("float", 4.0, "highest spatial frequency, cycles/m (§2.4)", gt=0),
         "n0": Field("float", 0.1, "reference spatial frequency n0, cycles/m (ISO 8608)", gt=0),
@@ -97,7 +95,7 @@ SCHEMA = {
         "xi_min": Field("float", 0.1, "lower bound of ξ_s (eq. 18)", gt=0),
         "xi_max": Field("float", 0.9, "upper bound of ξ_s (eq. 18)", gt=0),
         "statistic": Field("str", "mean", "each metric over roads × load cases: mean, "
-                           "quantile or max (the worst case)", choices=("mean", "quantile", "max")),
+                           "quantile or max (the worst case)", choices=STATISTICS),
         "quantile": Field("float", 0.9, "quantile used when statistic = quantile",
                           gt=0, lt=1),
         "constrained": Field("bool", False, "require acc < 0.315 m/s² and F_dyn < 625 N"),
@@ -105,8 +103,7 @@ SCHEMA = {
                       "sprung_mass, unsprung_mass, tyre_stiffness); empty = fn and xi in "
                       "[fn_min, fn_max] × [xi_min, xi_max]"),
         "objectives": Field("str_list", ["acc_rms", "fdyn_rms"], "2 or 3 metrics to minimize",
-                            choices=("acc_rms", "fdyn_rms", "travel_rms", "fdyn_max",
-                                     "travel_max", "liftoff_fraction")),
+                            choices=METRIC_NAMES),
         "constraints": Field("str_list", [], "METRIC<=VALUE or METRIC>=VALUE (SI units), "
                              "e.g. travel_max<=0.08"),
         "load": Field("str_list", [], "load cases NAME=V1,V2,... (sprung_mass, unsprung_mass, "

@@ -26,6 +26,7 @@ from qcm_jax import criteria, limits
 from qcm_jax.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from qcm_jax.metadata import git_state, project_version
 from qcm_jax.simulate import STATUS_OK, Scenario, n_steps, simulate, validate_scenario
+from qcm_jax.types import METRIC_NAMES
 from qcm_jax.vehicle import stiffness_damping, validate_design
 
 __all__ = [
@@ -46,7 +47,7 @@ __all__ = [
 ]
 
 DIMS = ("speed", "road_k", "seed", "f_ns", "xi")
-METRICS = ("acc_rms", "fdyn_rms", "travel_rms", "fdyn_max", "travel_max", "liftoff_fraction")
+METRICS = METRIC_NAMES
 STATISTICS = ("mean", "std", "p05", "p50", "p95")
 CHECKPOINT_DIR = "checkpoint"  # inside a sweep's output folder, removed when it is finished
 _HEADER = "sweep.npz"  # the run's identity; the blocks are block_NNNNNN.npz beside it

@@ -32,6 +32,7 @@ __all__ = [
     "METHODS",
     "ISO_CLASSES",
     "LANES",
+    "METRIC_NAMES",
 ]
 
 STATUS_OK = 0
@@ -155,6 +156,10 @@ class Metrics(NamedTuple):
     travel_max: jax.Array
     liftoff_fraction: jax.Array
     status: jax.Array
+
+
+# The metrics of a simulation by name (every field but the status), in Metrics' order.
+METRIC_NAMES = Metrics._fields[:-1]
 
 
 def _as_float(x):

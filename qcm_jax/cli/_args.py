@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from qcm_jax.errors import InputError, input_errors
+from qcm_jax.types import ISO_CLASSES
 
 PROG = "qcm-jax"
 CACHE_MAX_MB = 1024  # the persistent XLA cache's bound (QCM_JAX_CACHE_MAX_MB)
@@ -30,71 +31,87 @@ class _Parser(argparse.ArgumentParser):
 # Flags: each scenario flag names its (section, key) in the settings.
 # ---------------------------------------------------------------------------------------------
 
-# flag, section, key, kind ("scalar" or "list"), help
+# flag, section, key, kind, hint. The help a flag prints is its setting's (the schema's one
+# line with units, qcm_jax.scenario.SCHEMA), the hint (how to write it on a command line) and
+# the setting's default: each said once, where the setting is defined. Kinds: "scalar", "list"
+# (numbers: 1 2 3 | 1,2,3 | start:stop:count), "strings" (words), "repeat" (words, repeatable).
+_LIST = "; 1 2 | 1,2 | start:stop:count"
 _SCENARIO_FLAGS = [
-    ("--sprung-mass", "vehicle", "sprung_mass", "scalar", "m_s, kg (250)"),
-    ("--unsprung-mass", "vehicle", "unsprung_mass", "scalar", "m_p, kg (40)"),
-    ("--tyre-stiffness", "vehicle", "tyre_stiffness", "scalar", "k_p, N/m (200000)"),
-    ("--g", "vehicle", "g", "scalar", "gravity for the static load, m/s² (10)"),
-    ("--static-force", "vehicle", "static_force", "scalar", "F_stat, N (0 = m_s·g)"),
-    ("--length", "road", "length", "scalar", "road length L, m (250)"),
-    ("--n-max", "road", "n_max", "scalar", "highest spatial frequency, cycles/m (4)"),
-    ("--n0", "road", "n0", "scalar", "reference spatial frequency, cycles/m (0.1)"),
-    ("--waviness", "road", "waviness", "scalar", "ISO 8608 waviness w of the roads (2)"),
-    ("--road-file", "road", "file", "scalar",
-     "measured road instead of eq. 15: CSV with columns x,h (m) or .crg (OpenCRG)"),
-    ("--crg-v", "road", "crg_v", "scalar", "lateral offset of a .crg long section, m (0)"),
-    ("--dt", "simulation", "dt", "scalar", "time step, s (0.001)"),
-    ("--method", "simulation", "method", "scalar", "time | spectral"),
-    ("--hold", "simulation", "hold", "scalar", "foh (as lsim) | zoh"),
-    ("--transient", "simulation", "transient", "scalar", "include | discard"),
-    ("--settle-time", "simulation", "settle_time", "scalar", "lead-in discarded, s (2)"),
-    ("--seed", "simulation", "seed", "scalar", "first road seed S (0)"),
-    ("--seeds", "simulation", "seeds", "scalar", "number of roads N: seeds S … S+N−1 (1)"),
-    ("--comfort", "simulation", "comfort", "scalar", "unweighted (paper) | weighted (ISO 2631)"),
+    ("--sprung-mass", "vehicle", "sprung_mass", "scalar", ""),
+    ("--unsprung-mass", "vehicle", "unsprung_mass", "scalar", ""),
+    ("--tyre-stiffness", "vehicle", "tyre_stiffness", "scalar", ""),
+    ("--g", "vehicle", "g", "scalar", ""),
+    ("--static-force", "vehicle", "static_force", "scalar", ""),
+    ("--length", "road", "length", "scalar", ""),
+    ("--n-max", "road", "n_max", "scalar", ""),
+    ("--n0", "road", "n0", "scalar", ""),
+    ("--waviness", "road", "waviness", "scalar", ""),
+    ("--road-file", "road", "file", "scalar", ""),
+    ("--crg-v", "road", "crg_v", "scalar", ""),
+    ("--dt", "simulation", "dt", "scalar", ""),
+    ("--method", "simulation", "method", "scalar", ""),
+    ("--hold", "simulation", "hold", "scalar", ""),
+    ("--transient", "simulation", "transient", "scalar", ""),
+    ("--settle-time", "simulation", "settle_time", "scalar", ""),
+    ("--seed", "simulation", "seed", "scalar", ""),
+    ("--seeds", "simulation", "seeds", "scalar", ""),
+    ("--comfort", "simulation", "comfort", "scalar", ""),
 ]
 _SINGLE_ROAD = [
-    ("--road-k", "road", "k", "scalar", "eq. 15 class constant K (2)"),
-    ("--iso-class", "road", "iso_class", "scalar", "ISO 8608 class A–H instead of K"),
-    ("--speed", "simulation", "speed", "scalar", "speed, m/s (30)"),
+    ("--road-k", "road", "k", "scalar", ""),
+    ("--iso-class", "road", "iso_class", "scalar", ""),
+    ("--speed", "simulation", "speed", "scalar", ""),
 ]
 _DESIGN = [
-    ("--fn", "design", "fn", "list", "natural frequencies f_ns, Hz: 1 1.5 | 1,1.5 | 1:4:7"),
-    ("--xi", "design", "xi", "list", "damping ratios ξ_s (a grid with --fn)"),
-    ("--ks", "design", "ks", "list", "stiffness k_s, N/m (with --bs, replaces --fn/--xi)"),
-    ("--bs", "design", "bs", "list", "damping b_s, N·s/m"),
+    ("--fn", "design", "fn", "list", _LIST),
+    ("--xi", "design", "xi", "list", _LIST),
+    ("--ks", "design", "ks", "list", _LIST),
+    ("--bs", "design", "bs", "list", _LIST),
 ]
 _SWEEP_AXES = [
-    ("--fn", "sweep", "fn", "list", "f_ns grid, Hz (0:10:201)"),
-    ("--xi", "sweep", "xi", "list", "ξ_s grid (0.1,0.3,0.5,0.7,0.9)"),
-    ("--speed", "sweep", "speed", "list", "speeds, m/s (30)"),
-    ("--road-k", "sweep", "road_k", "list", "road K values (2)"),
+    ("--fn", "sweep", "fn", "list", _LIST),
+    ("--xi", "sweep", "xi", "list", _LIST),
+    ("--speed", "sweep", "speed", "list", _LIST),
+    ("--road-k", "sweep", "road_k", "list", _LIST),
 ]
 _OPTIMIZE = [
-    ("--pop", "optimize", "pop", "scalar", "population size (100)"),
-    ("--generations", "optimize", "generations", "scalar", "generations (100)"),
-    ("--ga-seed", "optimize", "ga_seed", "scalar", "seed of the algorithm (0)"),
-    ("--fn-min", "optimize", "fn_min", "scalar", "lower f_ns bound, Hz (1)"),
-    ("--fn-max", "optimize", "fn_max", "scalar", "upper f_ns bound, Hz (4)"),
-    ("--xi-min", "optimize", "xi_min", "scalar", "lower ξ_s bound (0.1)"),
-    ("--xi-max", "optimize", "xi_max", "scalar", "upper ξ_s bound (0.9)"),
-    ("--statistic", "optimize", "statistic", "scalar", "mean | quantile over the road seeds"),
-    ("--quantile", "optimize", "quantile", "scalar", "quantile for --statistic quantile (0.9)"),
-    ("--checkpoint-every", "optimize", "checkpoint_every", "scalar", "generations (10)"),
-    ("--grid-fn", "optimize", "grid_fn", "scalar", "reference grid: f_ns points (300; 0 = none)"),
-    ("--grid-xi", "optimize", "grid_xi", "scalar", "reference grid: ξ_s points (160)"),
+    ("--pop", "optimize", "pop", "scalar", ""),
+    ("--generations", "optimize", "generations", "scalar", ""),
+    ("--ga-seed", "optimize", "ga_seed", "scalar", ""),
+    ("--fn-min", "optimize", "fn_min", "scalar", ""),
+    ("--fn-max", "optimize", "fn_max", "scalar", ""),
+    ("--xi-min", "optimize", "xi_min", "scalar", ""),
+    ("--xi-max", "optimize", "xi_max", "scalar", ""),
+    ("--statistic", "optimize", "statistic", "scalar", ""),
+    ("--quantile", "optimize", "quantile", "scalar", ""),
+    ("--checkpoint-every", "optimize", "checkpoint_every", "scalar", ""),
+    ("--grid-fn", "optimize", "grid_fn", "scalar", ""),
+    ("--grid-xi", "optimize", "grid_xi", "scalar", ""),
     ("--vary", "optimize", "vary", "strings",
-     "design variables NAME=LO:HI: fn xi ks bs sprung_mass unsprung_mass tyre_stiffness "
-     "(fn=1:4 xi=0.1:0.9); what is not varied is fixed by --fn/--xi/--ks/--bs"),
-    ("--objectives", "optimize", "objectives", "strings",
-     "2 or 3 of acc_rms fdyn_rms travel_rms fdyn_max travel_max liftoff_fraction "
-     "(acc_rms fdyn_rms)"),
-    ("--constraint", "optimize", "constraints", "repeat",
-     "METRIC<=VALUE or METRIC>=VALUE in SI units, repeatable (e.g. 'travel_max<=0.08')"),
-    ("--load", "optimize", "load", "repeat",
-     "load cases NAME=V1,V2,... (sprung_mass unsprung_mass tyre_stiffness speed road_k), "
-     "repeatable: their grid; the first values are the nominal case"),
+     "; e.g. --ks 16000 --vary bs=100:5000 (what is not varied: --fn/--xi/--ks/--bs)"),
+    ("--objectives", "optimize", "objectives", "strings", ""),
+    ("--constraint", "optimize", "constraints", "repeat", "; repeatable"),
+    ("--load", "optimize", "load", "repeat", "; repeatable"),
 ]
+
+
+def _flag_help(section: str, key: str, hint: str) -> str:
+    """A flag's help: its setting's line from the schema, the hint, the default."""
+    from qcm_jax import scenario
+
+    field = scenario.SCHEMA[section][key]
+    default = field.default
+    if isinstance(default, tuple):
+        shown = ("none" if not default else " ".join(f"{v:g}" if isinstance(v, float) else v
+                                                     for v in default)
+                 if len(default) <= 6 else f"{len(default)} values, {default[0]:g} … "
+                 f"{default[-1]:g}")
+    elif isinstance(default, bool) or default == "":
+        shown = None
+    else:
+        shown = f"{default:g}" if isinstance(default, float) else str(default)
+    text = field.help + hint + (f" (default: {shown})" if shown is not None else "")
+    return text.replace("%", "%%")  # argparse formats help strings
 
 
 def _dest(flag: str) -> str:
@@ -102,7 +119,8 @@ def _dest(flag: str) -> str:
 
 
 def _add_flags(parser, table) -> None:
-    for flag, _section, _key, kind, help_ in table:
+    for flag, section, key, kind, hint in table:
+        help_ = _flag_help(section, key, hint)
         if kind in ("list", "strings"):
             parser.add_argument(flag, dest=_dest(flag), nargs="+", metavar="V", help=help_)
         elif kind == "repeat":
@@ -387,7 +405,7 @@ def _class_letters(args) -> list[str]:
     if not getattr(args, "opt_iso_class", None):
         return []
     letters = [c.strip().upper() for t in args.opt_iso_class for c in t.split(",")]
-    bad = [c for c in letters if len(c) != 1 or c not in "ABCDEFGH"]
+    bad = [c for c in letters if len(c) != 1 or c not in ISO_CLASSES]
     if bad:
         raise UsageError(f"--iso-class = {bad[0]!r}: expected letters of A–H")
     args.opt_iso_class = None

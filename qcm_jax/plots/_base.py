@@ -11,6 +11,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import FuncFormatter
 
+from qcm_jax.types import ISO_CLASSES
+
 
 
 # N: eq. 19, 25 % of the paper's F_stat = 250 kg · 10 m/s². Only a default: figures of any
@@ -19,7 +21,7 @@ FDYN_LIMIT = 625.0
 ISO8608_N0 = 0.1  # cycles/m, reference spatial frequency of ISO 8608
 # Upper limits of ISO 8608 classes A … G: G_d(n0) = 32e-6 · 4^j m³, j = 0 … 6.
 ISO8608_BOUNDS = tuple(32e-6 * 4.0**j for j in range(7))
-ISO8608_CLASSES = "ABCDEFGH"
+ISO8608_CLASSES = ISO_CLASSES
 
 # Okabe & Ito (2008): distinguishable under the common colour-vision deficiencies. Yellow is
 # left out: it vanishes on white.
