@@ -31,3 +31,15 @@ def x64(request):
         yield request.param
     finally:
         jax.config.update("jax_enable_x64", before)
+
+
+@pytest.fixture
+def x64_off():
+    """x64 off for one test, as CLI users run; JAX's in-process caches are keyed on it, so
+    tests that run the same CLI command this way compile its programs once between them."""
+    before = bool(jax.config.jax_enable_x64)
+    jax.config.update("jax_enable_x64", False)
+    try:
+        yield
+    finally:
+        jax.config.update("jax_enable_x64", before)

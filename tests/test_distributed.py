@@ -17,20 +17,30 @@ from qcm_jax.serialize import load_npz_safe
 ENV = {k: v for k, v in os.environ.items() if not k.startswith("XLA_")}
 
 
-def _sweep(tmp_path, name, devices, extra=()):
-    out = tmp_path / name
+def _start_sweep(out, devices):
     cmd = [sys.executable, "-m", "qcm_jax", "sweep", "--fn", "0:6:7", "--xi", "0.2,0.5",
-           "--seeds", "3", "--no-figures", "--quiet", "--out", str(out), *extra]
+           "--seeds", "3", "--no-figures", "--quiet", "--out", str(out)]
     env = {**ENV, "QCM_JAX_DEVICES": str(devices)}
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240)
-    assert proc.returncode == 0, proc.stderr
-    return out
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)
 
 
 @pytest.fixture(scope="module")
 def sweeps(tmp_path_factory):
+    # The three configurations at once: each process mostly waits on its own (single-threaded)
+    # XLA compilation, so together they take little more than the slowest.
     tmp = tmp_path_factory.mktemp("dist")
-    return {n: _sweep(tmp, f"d{n}", n) for n in (1, 2, 3)}
+    outs = {n: tmp / f"d{n}" for n in (1, 2, 3)}
+    procs = {n: _start_sweep(out, n) for n, out in outs.items()}
+    try:
+        errors = {n: p.communicate(timeout=240)[1] for n, p in procs.items()}
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+    for n, p in procs.items():
+        assert p.returncode == 0, errors[n]
+    return outs
 
 
 @pytest.mark.parametrize("devices", [2, 3])

@@ -9,6 +9,8 @@ import pytest
 
 from qcm_jax import cli, plots
 
+from _runs import SMALL_OPTIMIZE
+
 # m_s = 400 kg: F_stat = 4,000 N, safety limit 1,000 N (the paper's car: 2,500 N, 625 N).
 HEAVY = ["--sprung-mass", "400", "--length", "30", "--quiet"]
 LIMIT = 1000.0
@@ -71,10 +73,9 @@ def test_sweep_figures_use_the_scenarios_limit(drawn, tmp_path):
     _check_safety_figures(figs, {"plot_metric_vs_fn": 1, "plot_design_maps": 1})
 
 
-def test_optimize_front_uses_the_scenarios_limit(drawn, tmp_path):
-    argv = ["optimize", *HEAVY, "--pop", "8", "--generations", "2", "--no-grid", "--no-polish",
-            "--out", str(tmp_path / "o")]
-    assert cli.main(argv) == 0
+def test_optimize_front_uses_the_scenarios_limit(drawn, tmp_path, x64_off):
+    # SMALL_OPTIMIZE's car is HEAVY's; the run is tests/test_float32_path.py's (one compile).
+    assert cli.main([*SMALL_OPTIMIZE, "--out", str(tmp_path / "o")]) == 0
     _check_safety_figures(drawn, {"plot_pareto": 1})
 
 

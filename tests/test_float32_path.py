@@ -12,8 +12,7 @@ import pytest
 from qcm_jax import cli, nsga2, simulate
 from qcm_jax.simulate import Scenario
 
-SMALL_OPTIMIZE = ["optimize", "--pop", "8", "--generations", "3", "--no-grid", "--no-figures",
-                  "--no-polish", "--quiet", "--length", "30"]
+from _runs import SMALL_OPTIMIZE
 
 
 @pytest.fixture(scope="module")
@@ -59,16 +58,13 @@ def test_nsga2_float32_is_deterministic_and_sane(x64):
     assert f[:, 1].min() < 1.0 and len(f) >= 5  # it went somewhere in 60 generations
 
 
-def test_optimize_in_process_is_what_the_console_script_writes(x64, tmp_path):
-    """With x64 off the suite's in-process CLI is byte for byte the user's console script; with
-    it on, NSGA-II draws another random stream (documented in the README), so only the
-    x64-off run is compared."""
-    inside = tmp_path / "inside"
-    assert cli.main([*SMALL_OPTIMIZE, "--out", str(inside)]) == 0
-    if x64:
-        assert (inside / "pareto.csv").exists()
-        return
-    script = tmp_path / "script"
-    subprocess.run([sys.executable, "-m", "qcm_jax", *SMALL_OPTIMIZE, "--out", str(script)],
-                   check=True, timeout=300, capture_output=True)
+def test_optimize_in_process_is_what_the_console_script_writes(tmp_path, x64_off):
+    """With x64 off the suite's in-process CLI is byte for byte the user's console script
+    (with it on, NSGA-II draws another random stream, documented in the README; the rest of
+    the suite runs optimize that way). The script runs second: it reads the programs the
+    in-process runs put in the suite's compilation cache."""
+    inside, script = tmp_path / "inside", tmp_path / "script"
+    assert cli.main([*SMALL_OPTIMIZE, "--no-figures", "--out", str(inside)]) == 0
+    subprocess.run([sys.executable, "-m", "qcm_jax", *SMALL_OPTIMIZE, "--no-figures", "--out",
+                    str(script)], check=True, timeout=300, capture_output=True)
     assert (inside / "pareto.csv").read_bytes() == (script / "pareto.csv").read_bytes()

@@ -14,10 +14,10 @@ from qcm_jax.simulate import (
     _coef_program,
     _next_pow2,
     _stats_program,
-    batch_metrics,
     n_inputs,
     plant,
     simulate,
+    simulate_lanes,
     step_bucket,
     trajectories,
 )
@@ -56,7 +56,7 @@ def test_float64_equals_scipy_lsim(hold):
 
 
 def test_liftoff_on_rough_road_matches_lsim():
-    scenario = PAPER._replace(road=road_lib.RoadSpec(k=5.5), speed=40.0)
+    scenario = PAPER._replace(road=road_lib.RoadSpec(k=5.5))  # K is data: PAPER's programs
     k_s, b_s = stiffness_damping(250.0, np.array([1.0, 3.0]), np.array([0.1, 0.1]))
     got = simulate(scenario, k_s, b_s, [2], dtype=jnp.float64)
     for i in range(2):
@@ -209,12 +209,15 @@ def test_no_suspension_means_no_body_motion():
 
 
 def test_nonfinite_is_reported_per_simulation():
+    # Through the driver's programs (simulate's own, compiled already). batch_metrics, the
+    # traceable twin, reports divergence per simulation in tests/test_native.py.
     k_s, b_s = DESIGNS
-    roads = road_lib.road_samples(PAPER.road, [0, 1], PAPER.speed, PAPER.dt)
-    roads = roads.at[1, 100].set(jnp.nan)
-    m = batch_metrics(PAPER, jnp.asarray(k_s, jnp.float32), jnp.asarray(b_s, jnp.float32), roads)
+    roads = np.array(road_lib.road_samples(PAPER.road, [0, 1], PAPER.speed, PAPER.dt))
+    roads[1, 100] = np.nan
+    m = simulate_lanes(PAPER, k_s, b_s, roads)
     assert (np.asarray(m.status[0]) == STATUS_OK).all()
     assert (np.asarray(m.status[1]) == STATUS_NONFINITE).all()
+    assert np.isfinite(m.acc_rms[0]).all() and np.isnan(m.acc_rms[1]).all()
 
 
 def test_trajectories_match_rms():

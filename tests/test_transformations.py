@@ -23,35 +23,80 @@ def _loss(scenario, k_s=K_S, b_s=B_S, method="time"):
     return jnp.sum(m.acc_rms) + 1e-3 * jnp.sum(m.fdyn_rms)
 
 
-def _with(field, value):
-    if field in Vehicle._fields:
-        return SC._replace(vehicle=SC.vehicle._replace(**{field: value}))
-    return SC._replace(road=SC.road._replace(**{field: value}))
+def _with(scenario, params):
+    """``scenario`` with the vehicle fields and road settings named in ``params``."""
+    vehicle = {k: v for k, v in params.items() if k in Vehicle._fields}
+    road = {k: v for k, v in params.items() if k in q.RoadSpec._fields}
+    return scenario._replace(vehicle=scenario.vehicle._replace(**vehicle),
+                             road=scenario.road._replace(**road))
 
 
-@pytest.mark.parametrize("field, value, method", [
-    ("sprung_mass", 250.0, "time"), ("tyre_stiffness", 2e5, "time"), ("k", 2.0, "time"),
-    ("unsprung_mass", 40.0, "spectral"), ("sprung_mass", 250.0, "spectral")])
-def test_grad_through_simulate_matches_central_differences(field, value, method):
+def _loss_of(params, method="time"):
+    """The loss as a function of a dict of parameters: vehicle fields, road K, and k_s."""
+    params = dict(params)
+    k_s = params.pop("k_s", K_S)
+    return _loss(_with(SC, params), k_s=k_s, method=method)
+
+
+def _check_against_central_differences(params, grad, method):
+    for name, value in params.items():
+        for i in np.ndindex(np.shape(value)):  # every component of k_s, one at a time
+            step = np.zeros(np.shape(value))
+            step[i] = 1e-4 * abs(np.asarray(value)[i])
+
+            def at(sign):
+                moved = {**params, name: np.asarray(value) + sign * step if step.ndim else
+                         float(value + sign * step)}
+                return float(_loss_of(moved, method))
+
+            fd = (at(1) - at(-1)) / (2 * step[i])
+            got = float(np.asarray(grad[name])[i])
+            assert np.isfinite(got) and abs(fd) > 0, (name, i)
+            np.testing.assert_allclose(got, fd, rtol=2e-5, err_msg=f"{name}{list(i)}")
+
+
+TIME_PARAMS = {"sprung_mass": 250.0, "tyre_stiffness": 2e5, "k": 2.0, "k_s": K_S}
+SPECTRAL_PARAMS = {"unsprung_mass": 40.0, "sprung_mass": 250.0, "k_s": K_S}
+
+
+def _jvp_equals_grad_along(params, grad, method) -> None:
+    """Forward mode (one jvp along a mixed direction) against reverse mode (grad · direction)."""
+    tangent = {name: np.linspace(1.0, -2.0, np.size(v)).reshape(np.shape(v))
+               for name, v in params.items()}
     with jax.enable_x64(True):
-        grad = jax.grad(lambda v: _loss(_with(field, v), method=method))(value)
-        h = 1e-4 * abs(value)
-        fd = (float(_loss(_with(field, value + h), method=method))
-              - float(_loss(_with(field, value - h), method=method))) / (2 * h)
-    assert np.isfinite(float(grad)) and abs(fd) > 0
-    np.testing.assert_allclose(float(grad), fd, rtol=2e-5)
+        _, forward = jax.jit(lambda p, t: jax.jvp(lambda p: _loss_of(p, method), (p,), (t,)))(
+            params, tangent)
+    reverse = sum(float(np.sum(np.asarray(grad[n]) * tangent[n])) for n in params)
+    np.testing.assert_allclose(float(forward), reverse, rtol=1e-10)
 
 
-def test_grad_wrt_design_and_jvp_agree():
+def _grad(params, method):
     with jax.enable_x64(True):
-        k = jnp.asarray(K_S)
-        g = jax.grad(lambda k: _loss(SC, k_s=k))(k)
-        _, t = jax.jvp(lambda k: _loss(SC, k_s=k), (k,), (jnp.ones_like(k),))
-        h = 1e-4 * K_S
-        fd = [(float(_loss(SC, k_s=K_S + h * e)) - float(_loss(SC, k_s=K_S - h * e))) / (2 * h[i])
-              for i, e in enumerate(np.eye(2))]
-    np.testing.assert_allclose(np.asarray(g), fd, rtol=2e-5)
-    np.testing.assert_allclose(float(t), float(jnp.sum(g)), rtol=1e-10)
+        return jax.jit(jax.grad(lambda p: _loss_of(p, method)))(params)
+
+
+def test_grad_through_simulate_wrt_the_road_matches_central_differences():
+    # Through the time-domain kernel (the native kernel's jvp rule, transposed); the road's
+    # K does not enter the matrix exponentials, whose derivative program alone takes ~18 s to
+    # compile (tested on its own in tests/test_discretize.py, and with the kernel below).
+    params = {"k": 2.0}
+    _check_against_central_differences(params, _grad(params, "time"), "time")
+
+
+@pytest.mark.slow  # ~45 s: compiling the reverse- and forward-mode programs through expm
+def test_grad_and_jvp_through_simulate_match_central_differences():
+    # One compiled reverse-mode program for every parameter at once (the physics is data:
+    # tracing a mass, the tyre, the road's K or the design is the same program), each
+    # derivative against central differences of ordinary calls; forward mode against it.
+    grad = _grad(TIME_PARAMS, "time")
+    _check_against_central_differences(TIME_PARAMS, grad, "time")
+    _jvp_equals_grad_along(TIME_PARAMS, grad, "time")
+
+
+def test_grad_and_jvp_through_the_spectral_method():
+    grad = _grad(SPECTRAL_PARAMS, "spectral")
+    _check_against_central_differences(SPECTRAL_PARAMS, grad, "spectral")
+    _jvp_equals_grad_along(SPECTRAL_PARAMS, grad, "spectral")
 
 
 def test_vmap_over_vehicle_spectral_equals_one_call_per_value():
@@ -90,15 +135,13 @@ def test_vmap_over_vehicle_equals_one_call_per_value():
 
 
 def test_inside_jit_the_numbers_are_simulates_bit_for_bit():
+    # The design and a mass traced in one jit: both give simulate's own numbers exactly.
     sc = SC._replace(vehicle=SC.vehicle._replace(sprung_mass=220.0))
     one = q.simulate(sc, K_S, B_S, SEEDS)
-    for traced in (lambda k: q.simulate(sc, k, B_S, SEEDS),
-                   lambda m: q.simulate(sc._replace(vehicle=sc.vehicle._replace(sprung_mass=m)),
-                                        K_S, B_S, SEEDS)):
-        arg = jnp.asarray(K_S, jnp.float32) if traced.__code__.co_varnames[0] == "k" else 220.0
-        got = jax.jit(traced)(arg)
-        for name, a, b in zip(one._fields, got, one):
-            np.testing.assert_array_equal(np.asarray(a), b, err_msg=name)
+    got = jax.jit(lambda k, m: q.simulate(sc._replace(vehicle=sc.vehicle._replace(
+        sprung_mass=m)), k, B_S, SEEDS))(jnp.asarray(K_S, jnp.float32), 220.0)
+    for name, a, b in zip(one._fields, got, one):
+        np.testing.assert_array_equal(np.asarray(a), b, err_msg=name)
 
 
 def test_shape_fixing_parameters_cannot_be_traced():
