@@ -327,6 +327,8 @@ def point_statistics(problem: DesignProblem, metrics: Metrics, *, xp=np) -> dict
     out = {}
     for name in METRICS:
         values = getattr(metrics, name)
+        if xp is np:  # on the host the statistics are float64, whatever the simulation's dtype
+            values = np.asarray(values, np.float64)
         values = values.reshape((-1,) + tuple(values.shape[2:]))
         out[name] = cases_lib.reduce(values, problem.statistic, problem.quantile, xp=xp)
     return out
