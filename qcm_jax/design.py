@@ -35,8 +35,8 @@ import numpy as np
 from qcm_jax.types import Vehicle
 from qcm_jax.vehicle import frequency_ratio, stiffness_damping
 
-__all__ = ["VARIABLES", "UNITS", "DesignSpace", "PAPER_SPACE", "parse_vary", "validate_space",
-           "hardware", "suspension_columns"]
+__all__ = ["VARIABLES", "UNITS", "DesignSpace", "PAPER_SPACE", "space", "parse_vary",
+           "validate_space", "vehicle_of", "hardware", "suspension_columns"]
 
 STIFFNESS = ("fn", "ks")
 DAMPING = ("xi", "bs")
@@ -81,6 +81,20 @@ class DesignSpace(NamedTuple):
 
 
 PAPER_SPACE = DesignSpace()  # eqs. 17–18: f_ns in [1, 4] Hz, ξ_s in [0.1, 0.9]
+
+
+def space(variables, fixed=None) -> DesignSpace:
+    """A :class:`DesignSpace` from mappings, e.g. ``space({"bs": (100, 5000)}, {"ks": 16000})``.
+
+    Args:
+        variables: ``{name: (lower, upper)}`` in column order.
+        fixed: ``{name: value}`` for the suspension parts not varied (default f_ns = 1 Hz,
+            ξ_s = 0.2 where needed).
+    """
+    fixed = dict(PAPER_SPACE.fixed) if fixed is None else dict(fixed)
+    return DesignSpace(variables=tuple((str(n), float(lo), float(hi))
+                                       for n, (lo, hi) in dict(variables).items()),
+                       fixed=tuple((str(n), float(v)) for n, v in fixed.items()))
 
 
 def parse_vary(text: str) -> tuple[str, float, float]:

@@ -166,7 +166,9 @@ def test_hardware_of_each_spelling():
     k, b = design.hardware(space, x, vehicle.sprung_mass)
     assert k[0] == pytest.approx(280.0 * (2 * math.pi * 1.5) ** 2)
     assert b[0] == pytest.approx(2 * 0.3 * math.sqrt(280.0 * k[0]))
-    damper = design.DesignSpace(variables=(("bs", 100, 5000),), fixed=(("ks", 16000.0),))
+    damper = design.space({"bs": (100, 5000)}, {"ks": 16000})
+    assert damper == design.DesignSpace(variables=(("bs", 100.0, 5000.0),),
+                                        fixed=(("ks", 16000.0),))
     k, b = design.hardware(damper, np.array([[700.0]]), 250.0)
     assert (k[0], b[0]) == (16000.0, 700.0)
     ratio = design.DesignSpace(variables=(("ks", 1e3, 1e5),), fixed=(("xi", 0.25),))
