@@ -1,14 +1,11 @@
 """The command line: outputs, JSON shape, and the bad-input contract (exit 2, one line, no file).
 
-Commands run in-process through ``qcm_jax.cli.main`` (fast); one test runs the installed
-console script in a subprocess to check the real entry point.
+Commands run in-process through ``qcm_jax.cli.main`` (fast); the installed console script's
+own process is checked in tests/test_cli_bad_input.py and tests/test_cli_errors.py.
 """
 
 import csv
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -79,8 +76,9 @@ def test_response_and_wheel_load_draw_their_figures(tmp_path, capsys):
     code, _, err = run(capsys, "response", "--fn", "1", "1.5", "--xi", "0.3", "--comfort",
                        "weighted", "--plot", str(response))
     assert code == 0, err
-    code, _, err = run(capsys, "wheel-load", "--fn", "1.2", "--xi", "0.25", "--length", "20",
-                       "--plot", str(wheel))
+    # One design on PAPER's road in float64: test_simulate's trajectories (one compile).
+    code, _, err = run(capsys, "wheel-load", "--fn", "1.0", "--xi", "0.12", "--x64", "--plot",
+                       str(wheel))
     assert code == 0, err
     assert response.stat().st_size > 10_000 and wheel.stat().st_size > 10_000
 
@@ -162,12 +160,3 @@ def test_unwritable_out_is_refused_before_computing(tmp_path, capsys):
     blocker.write_text("x")
     code, _, err = run(capsys, "simulate", "--out", str(blocker / "sub"))
     assert code == 2 and len(err.strip().splitlines()) == 1
-
-
-def test_console_script_runs():
-    exe = os.path.join(os.path.dirname(sys.executable), "qcm-jax")
-    cmd = [exe] if os.path.exists(exe) else [sys.executable, "-m", "qcm_jax"]
-    proc = subprocess.run([*cmd, "simulate", "--speed", "-1"], capture_output=True, text=True,
-                          timeout=120)
-    assert proc.returncode == 2
-    assert proc.stderr.count("\n") == 1 and "speed" in proc.stderr

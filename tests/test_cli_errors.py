@@ -107,9 +107,10 @@ def test_version(capsys):
 
 def test_console_script_version_and_bare_command():
     exe = [sys.executable, "-m", "qcm_jax"]
-    done = subprocess.run([*exe, "--version"], capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0 and done.stdout.strip() == f"qcm-jax {qcm_jax.__version__}"
-    done = subprocess.run(exe, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 2 and done.stdout == ""
-    assert done.stderr.startswith("usage: qcm-jax") and "optimize" in done.stderr
-    assert "the following arguments are required" not in done.stderr
+    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for cmd in ([*exe, "--version"], exe)]  # both at once: each mostly imports
+    (version, _), (bare_out, bare_err) = (p.communicate(timeout=120) for p in procs)
+    assert procs[0].returncode == 0 and version.strip() == f"qcm-jax {qcm_jax.__version__}"
+    assert procs[1].returncode == 2 and bare_out == ""
+    assert bare_err.startswith("usage: qcm-jax") and "optimize" in bare_err
+    assert "the following arguments are required" not in bare_err

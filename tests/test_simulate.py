@@ -222,9 +222,10 @@ def test_nonfinite_is_reported_per_simulation():
 
 def test_trajectories_match_rms():
     k_s, b_s = DESIGNS
-    t, h, y = trajectories(PAPER, k_s[1:3], b_s[1:3], [0], dtype=jnp.float64)
-    m = simulate(PAPER, k_s[1:3], b_s[1:3], [0], dtype=jnp.float64)
-    assert y.shape == (1, 2, t.size, 3) and h.shape == (1, t.size)
+    # One design on PAPER's road: the wheel-load command's run (tests/test_cli.py).
+    t, h, y = trajectories(PAPER, k_s[1:2], b_s[1:2], [0], dtype=jnp.float64)
+    m = simulate(PAPER, k_s[1:2], b_s[1:2], [0], dtype=jnp.float64)
+    assert y.shape == (1, 1, t.size, 3) and h.shape == (1, t.size)
     np.testing.assert_allclose(np.sqrt((y[0, :, :, 0] ** 2).mean(-1)), m.acc_rms[0], rtol=1e-10)
     np.testing.assert_allclose(np.sqrt((y[0, :, :, 1] ** 2).mean(-1)), m.fdyn_rms[0], rtol=1e-10)
 
