@@ -13,11 +13,12 @@ from qcm_jax import native
 from qcm_jax import road as road_lib
 from qcm_jax.simulate import (
     Scenario,
-    _coefficients,
+    _blocked_pack,
+    _c_structure,
     _lanes_vehicle,
-    _pack,
     batch_metrics,
     simulate,
+    simulate_lanes,
 )
 from qcm_jax.vehicle import stiffness_damping
 
@@ -54,11 +55,14 @@ def test_native_equals_scan_bit_for_bit(comfort, transient, dtype):
 
 
 def _inputs(k_s, b_s, sc, dtype=np.float32):
+    """Packed coefficients from the driver's compiled program (the one simulate runs, compiled
+    already) and the nonzero mask of C."""
     veh = _lanes_vehicle(sc.vehicle, (len(k_s),), dtype)
-    coef = _coefficients(veh, jnp.asarray(k_s, dtype), jnp.asarray(b_s, dtype), sc.dt,
-                         hold=sc.hold, comfort=sc.comfort, dtype=np.dtype(dtype))
-    pack, mask = _pack(coef, veh.static_force)
-    return np.asarray(pack), mask
+    pack = _blocked_pack(veh, np.asarray(k_s, dtype), np.asarray(b_s, dtype),
+                         np.asarray(sc.dt, dtype), hold=sc.hold, comfort=sc.comfort,
+                         dtype=np.dtype(dtype))
+    mask = sum(1 << i for i, nz in enumerate(_c_structure(sc.comfort).ravel()) if nz)
+    return pack, mask
 
 
 @needs_native
@@ -102,8 +106,8 @@ def test_native_reports_divergence_per_simulation():
     b_s = np.array(b_s, float)
     b_s[1] = -60000.0
     roads = road_lib.road_samples(sc.road, np.arange(2), sc.speed, sc.dt, dtype=np.float32)
-    m = batch_metrics(sc, jnp.asarray(k_s, jnp.float32), jnp.asarray(b_s, jnp.float32), roads,
-                      kernel="native")
+    # Through the driver's programs (simulate's, compiled already: the kernel is the point).
+    m = simulate_lanes(sc, k_s, b_s, np.asarray(roads), kernel="native")
     assert (np.asarray(m.status)[:, 1] == 1).all()
     assert (np.asarray(m.status)[:, [0, 2]] == 0).all()
     assert np.isfinite(np.asarray(m.acc_rms)[:, [0, 2]]).all()
@@ -169,12 +173,18 @@ def test_failed_build_is_one_clear_error(monkeypatch, tmp_path):
         native._build(("-DQCM_N=4",))
 
 
-@needs_native
 def test_build_is_cached_by_content(monkeypatch, tmp_path):
-    monkeypatch.setenv(native.ENV_DIR, str(tmp_path))
+    # A stand-in compiler that writes its -o file (a real build is ~3 s and proves nothing
+    # more here: tests/test_native_build.py checks what the real command line holds).
+    cache, fake = tmp_path / "cache", tmp_path / "fakecxx"
+    fake.write_text('#!/bin/sh\nif [ "$1" = "--version" ]; then echo fake 1.0; exit 0; fi\n'
+                    'while [ $# -gt 0 ]; do [ "$1" = "-o" ] && echo built > "$2"; shift; done\n')
+    fake.chmod(0o755)
+    monkeypatch.setenv("CXX", str(fake))
+    monkeypatch.setenv(native.ENV_DIR, str(cache))
     defines = ("-DQCM_N=4", "-DQCM_M=3", "-DQCM_CMASK=0x51fULL", "-DQCM_ROADS=2")
     first = native._build(defines)
-    assert first.parent == tmp_path and first.stat().st_size > 0
+    assert first.parent == cache and first.read_text() == "built\n"
 
     def no_compiling(*args, **kwargs):
         raise AssertionError("rebuilt a cached library")
