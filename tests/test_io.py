@@ -534,9 +534,18 @@ def test_checkpoint_missing(tmp_path):
         load_checkpoint(tmp_path)
 
 
+def _small_checkpoint(path):
+    """Two arrays (float data, strings), their metadata and checksum: every byte of it is
+    tried below (the dtypes are round-tripped above, with the larger example)."""
+    arrays = {"population": np.random.default_rng(1).uniform(size=(8, 2)),
+              "labels": np.array(["a", "bb"])}
+    save_checkpoint(path, arrays, {"generation": 17, "note": "é"})
+    return arrays
+
+
 def test_checkpoint_every_truncation_detected(tmp_path):
     path = tmp_path / "ck.npz"
-    _example_checkpoint(path)
+    _small_checkpoint(path)
     raw = path.read_bytes()
     bad = tmp_path / "bad.npz"
     for length in range(len(raw)):
@@ -550,7 +559,7 @@ def test_checkpoint_every_byte_flip_detected_or_harmless(tmp_path):
     # Flipping a byte the zip format does not use for content (a timestamp, say) may leave a
     # readable file; then the content must be exactly the original. Anything else must raise.
     path = tmp_path / "ck.npz"
-    arrays, _ = _example_checkpoint(path)
+    arrays = _small_checkpoint(path)
     raw = path.read_bytes()
     data_offset = raw.index(np.random.default_rng(1).uniform(size=(8, 2)).tobytes())
     bad = tmp_path / "bad.npz"

@@ -54,10 +54,11 @@ def runs(tmp_path_factory):
     """One sweep killed mid-way (and a copy of it as killed), one run left to finish."""
     root = tmp_path_factory.mktemp("sweep_resume")
     killed, reference = root / "killed", root / "reference"
+    # The uninterrupted run first, in this process: it compiles the programs every resume
+    # below runs (and puts them in the suite's cache, where the victim may find them).
+    assert cli.main([*SWEEP, "--out", str(reference)]) == 0
     victim = subprocess.Popen(_qcm(*SWEEP, "--checkpoint-every", BLOCK, "--out", str(killed)),
                               env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    ref = subprocess.Popen(_qcm(*SWEEP, "--out", str(reference)), env=_env(),
-                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + TIMEOUT_S
         n_done = 0
@@ -72,15 +73,12 @@ def runs(tmp_path_factory):
             f" stderr: {victim.stderr.read().decode()[-2000:]}")
         victim.send_signal(signal.SIGKILL)
         victim.wait(timeout=30)
-        assert 3 <= len(_blocks(killed)) < 80 and not (killed / "sweep.csv").exists()
-        shutil.copytree(killed, root / "killed_copy")
-        _, ref_err = ref.communicate(timeout=TIMEOUT_S)
-        assert ref.returncode == 0, ref_err.decode()[-2000:]
     finally:
-        for proc in (victim, ref):
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+        if victim.poll() is None:
+            victim.kill()
+            victim.wait()
+    assert 3 <= len(_blocks(killed)) < 80 and not (killed / "sweep.csv").exists()
+    shutil.copytree(killed, root / "killed_copy")
     return {"killed": killed, "reference": reference, "killed_copy": root / "killed_copy"}
 
 
