@@ -337,18 +337,41 @@ def _console_script() -> list[str]:
     return [str(script)] if script.exists() else [sys.executable, "-m", "qcm_jax"]
 
 
-@pytest.mark.parametrize("tokens", [
-    pytest.param(["simulate", "--speed", "nan", "--out", "new"], id="simulate-nan-speed"),
-    pytest.param(["optimize", "--pop", "0", "--out", "new"], id="optimize-pop-0"),
-    pytest.param(["sweep", "--bogus"], id="sweep-unknown-flag"),
-])
-def test_console_script_gives_the_same_one_line_error(tokens, world):
-    before = _snapshot(world)
+CONSOLE_CASES = {
+    "simulate-nan-speed": ["simulate", "--speed", "nan", "--out", "new"],
+    "optimize-pop-0": ["optimize", "--pop", "0", "--out", "new"],
+    "sweep-unknown-flag": ["sweep", "--bogus"],
+}
+
+
+@pytest.fixture(scope="module")
+def console_runs(tmp_path_factory):
+    """Each case in its own world, the three processes at once (each mostly imports)."""
     env = {k: v for k, v in os.environ.items() if k != "QCM_JAX_DEVICES"}
-    proc = subprocess.run(_console_script() + tokens, cwd=world, capture_output=True, text=True,
-                          timeout=120, env=env, check=False)
-    _check_one_error_line(proc.returncode, proc.stdout, proc.stderr)
-    assert _snapshot(world) == before
+    started = {}
+    for name, tokens in CONSOLE_CASES.items():
+        root = tmp_path_factory.mktemp(name)
+        _make_world(root)
+        started[name] = (root, _snapshot(root), subprocess.Popen(
+            _console_script() + tokens, cwd=root, env=env, stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True))
+    runs = {}
+    try:
+        for name, (root, before, proc) in started.items():
+            out, err = proc.communicate(timeout=120)
+            runs[name] = (proc.returncode, out, err, before, _snapshot(root))
+    finally:
+        for _, _, proc in started.values():
+            if proc.poll() is None:
+                proc.kill()
+    return runs
+
+
+@pytest.mark.parametrize("name", list(CONSOLE_CASES))
+def test_console_script_gives_the_same_one_line_error(name, console_runs):
+    code, out, err, before, after = console_runs[name]
+    _check_one_error_line(code, out, err)
+    assert after == before
 
 
 def test_a_bad_kernel_variable_is_one_line_too(world, capsys, monkeypatch):
