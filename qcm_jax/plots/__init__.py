@@ -24,7 +24,7 @@ from qcm_jax.plots.responses import (design_label, plot_wheel_load, plot_frequen
 from qcm_jax.plots.sweeps import (plot_metric_vs_fn, plot_design_map, plot_design_maps,
                                   sweep_figures)
 from qcm_jax.plots.fronts import plot_pareto, plot_history, plot_scaling
-from qcm_jax.plots.objectives import plot_objectives
+from qcm_jax.plots.objectives import METRIC_LABELS, plot_objectives
 
 __all__ = [
     "FDYN_LIMIT",
@@ -44,4 +44,5 @@ __all__ = [
     "plot_history",
     "plot_scaling",
     "plot_objectives",
+    "METRIC_LABELS",
 ]
