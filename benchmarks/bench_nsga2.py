@@ -1,15 +1,17 @@
 """NSGA-II: qcm_jax.nsga2 against pymoo, a peer suite (hypervolume) and ZDT1-3 (speed).
 
-    python benchmarks/bench_nsga2.py --suite     # the peer suite only, ~10 minutes on 2 cores
+    python benchmarks/bench_nsga2.py --suite     # the peer suite only, ~15 minutes on 2 cores
     python benchmarks/bench_nsga2.py --quick     # speed, ~1 minute
     python benchmarks/bench_nsga2.py             # speed, full mode, ~5 minutes on 2 cores
 
-The suite (`--suite`, writes benchmarks/results/nsga2_suite.json): the 13 problems of
-`nsga2._problems.SUITE` (ZDT1-4, ZDT6, DTLZ1-4 with 3 objectives, SRN, BNH, TNK, OSY), pop 100,
-each problem's generations for both, 5 seeds; ours in each mode of `--modes` ("default":
-`minimize` with its defaults; "pm": `mutation="polynomial"`, pymoo's operators; or any name of
+The suite (`--suite`, writes benchmarks/results/nsga2_suite.json): the 14 problems of
+`nsga2._problems.SUITE` (ZDT1-4, ZDT6, DTLZ1-4 with 3 objectives, C2-DTLZ2 with 3 objectives
+and a constraint, SRN, BNH, TNK, OSY), pop 100, each problem's generations for both, `--seeds`
+seeds (5); ours in each mode of `--modes` ("default": `minimize` with its defaults; "pm":
+`mutation="polynomial"`, pymoo's operators and its re-mating of duplicates; or any name of
 `nsga2.MUTATIONS`); pymoo's `NSGA2(pop_size=100)` in the same run. Hypervolume by moocore at
 the problem's reference point, of the final first front (ours `Result.f`, pymoo `res.F`).
+`--table FILE` prints a saved suite result again (means ± standard errors).
 
 The speed modes write benchmarks/results/nsga2.json and print the tables. Hypervolume there is
 the exact 2-D area at the reference point (1.1, 1.1) of each run's final first front (ours:
@@ -98,22 +100,24 @@ def run_sizes(config):
         n_seeds = config["seeds"] if pop <= 1000 else 2
         for name in OURS:
             first, _, _ = run_ours(name, pop, gens, 0)  # compiles
-            times, hvs = [], []
-            for seed in range(n_seeds):
-                elapsed, hv, _ = run_ours(name, pop, gens, seed)
-                times.append(elapsed / gens)
-                hvs.append(hv)
+            times, hvs, p_times, p_hvs = [], [], [], []
+            # Interleaved seed by seed, so that both see the same load of a shared machine.
+            for seed in range(max(n_seeds, pymoo_seeds)):
+                if seed < n_seeds:
+                    elapsed, hv, _ = run_ours(name, pop, gens, seed)
+                    times.append(elapsed / gens)
+                    hvs.append(hv)
+                if seed < pymoo_seeds:
+                    elapsed, hv, _ = run_pymoo(name, pop, pymoo_gens, seed)
+                    p_times.append(elapsed / pymoo_gens)
+                    p_hvs.append(hv)
             compile_s = first - min(times) * gens
-            p_times, p_hvs = [], []
-            for seed in range(pymoo_seeds):
-                elapsed, hv, _ = run_pymoo(name, pop, pymoo_gens, seed)
-                p_times.append(elapsed / pymoo_gens)
-                p_hvs.append(hv)
             row = dict(
                 problem=name, pop=pop, gens=gens, pymoo_gens=pymoo_gens,
                 ours_hv=summary(hvs), pymoo_hv=summary(p_hvs),
                 ours_s_per_gen=min(times), pymoo_s_per_gen=min(p_times),
                 ours_compile_s=compile_s, speedup=min(p_times) / min(times),
+                load_average=os.getloadavg()[0],
             )
             rows.append(row)
             print(
@@ -287,16 +291,30 @@ def run_suite(names, modes, n_seeds, cache=None):
     return rows
 
 
+def ratio_with_error(ours, theirs):
+    """mean(ours) / mean(theirs) and its standard error (first-order, independent samples)."""
+    ours, theirs = np.asarray(ours, float), np.asarray(theirs, float)
+    ratio = ours.mean() / theirs.mean()
+    relative = [(v.std(ddof=1) / v.mean()) ** 2 / len(v) if len(v) > 1 else 0.0
+                for v in (ours, theirs)]
+    return float(ratio), float(ratio * np.sqrt(sum(relative)))
+
+
 def print_suite(rows, modes):
-    print("\n| problem | gens | pymoo HV mean (worst) | "
-          + " | ".join(f"{m}: mean / pymoo (worst / pymoo mean)" for m in modes) + " |")
+    """The suite table: pymoo's mean ± standard error (worst seed); per mode our mean / pymoo's
+    mean ± its standard error (our worst seed / pymoo's mean)."""
+    print("\n| problem | gens | pymoo HV mean ± s.e. (worst) | "
+          + " | ".join(f"{m}: mean / pymoo ± s.e. (worst / pymoo mean)" for m in modes) + " |")
     print("|---|---:|---|" + "---|" * len(modes))
     for name, row in rows.items():
-        cells = [f"{row['ours'][m]['mean_ratio']:.3f} ({row['ours'][m]['worst_ratio']:.3f})"
-                 for m in modes]
-        p = row["pymoo"]
-        print(f"| {name} | {row['n_generations']} | {p['mean']:.4g} ({min(p['values']):.4g}) | "
-              + " | ".join(cells) + " |")
+        theirs = np.asarray(row["pymoo"]["values"])
+        cells = []
+        for m in modes:
+            ratio, error = ratio_with_error(row["ours"][m]["hv"]["values"], theirs)
+            cells.append(f"{ratio:.3f} ± {error:.3f} ({row['ours'][m]['worst_ratio']:.3f})")
+        se = theirs.std(ddof=1) / np.sqrt(len(theirs)) if len(theirs) > 1 else 0.0
+        print(f"| {name} | {row['n_generations']} | {theirs.mean():.4g} ± {se:.2g} "
+              f"({theirs.min():.4g}) | " + " | ".join(cells) + " |")
 
 
 def main_suite(args):
@@ -334,7 +352,11 @@ def main(argv=None):
     parser.add_argument("--seeds", type=int, default=5, help="suite: seeds per problem")
     parser.add_argument("--pymoo-cache", default="",
                         help="suite: JSON file of pymoo's results to reuse and extend")
+    parser.add_argument("--table", default="", help="print the table of a suite result file")
     args = parser.parse_args(argv)
+    if args.table:
+        results = json.loads(Path(args.table).read_text())
+        return print_suite(results["problems"], results["modes"])
     if args.suite:
         return main_suite(args)
     args.out = args.out or str(Path(__file__).parent / "results" / "nsga2.json")
@@ -347,11 +369,13 @@ def main(argv=None):
         default_mutation=nsga2.DEFAULT_MUTATION, config=config,
     )
     start = time.perf_counter()
+    results["load_average_start"] = list(os.getloadavg())
     results["sizes"] = run_sizes(config)  # first, so that compile times are real
     results["driver_overhead"] = run_driver_overhead()
     results["mutations"] = run_mutations(config)
     results["hv_check"] = check_hv_against_pymoo()
     results["wall_s"] = time.perf_counter() - start
+    results["load_average_end"] = list(os.getloadavg())
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2))

@@ -75,7 +75,7 @@ class Options:
             as pymoo's NSGA-II does (`_refill`: a second batch of variation per generation,
             evaluated only where it fills a place); None: on for "polynomial" (pymoo's
             operators, so that mode is pymoo's algorithm), off for the others (their suite
-            results do not need it, and it costs ~15 % of a pop-100 generation). Needs
+            results do not need it, and it costs ~15-20 % of a pop-100 generation). Needs
             eliminate_duplicates.
     """
 
