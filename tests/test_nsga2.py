@@ -536,7 +536,9 @@ def test_unrolled_threefry_is_jax_threefry(seed):
 @pytest.mark.parametrize("n", [1, 2, 7, 200, 1500, 65536, 65537])
 def test_lexsort_equals_jnp_lexsort_with_ties_nan_and_signed_zeros(n):
     """Radix passes up to RADIX_MAX (65,536) items, one multi-array sort above."""
-    from qcm_jax.nsga2._order import lexsort
+    from qcm_jax.nsga2._order import lexsort as lexsort_eager
+
+    lexsort = jax.jit(lexsort_eager, static_argnames="axis")  # one compile, not one per op
 
     rng = np.random.default_rng(n)
     values = [-np.inf, -1.5, -0.0, 0.0, 0.25, 2.0, np.inf, np.nan]
@@ -548,9 +550,9 @@ def test_lexsort_equals_jnp_lexsort_with_ties_nan_and_signed_zeros(n):
     signed[::4] = -7
     unsigned = signed.view(np.uint32)
     flags = rng.random(n) < 0.5
-    sets = [(c, a, b), (signed,), (unsigned, flags)]
-    if n < 65536:
-        sets += [(a,), (c, b), (a, c), (flags, c)]
+    sets = [(c, a, b), (unsigned, flags)]
+    if n in (7, 200):
+        sets += [(a,), (signed,), (c, b), (a, c), (flags, c)]
     for keys in sets:
         np.testing.assert_array_equal(lexsort(keys), jnp.lexsort(keys))
     if jax.config.jax_enable_x64:

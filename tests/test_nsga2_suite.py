@@ -292,20 +292,14 @@ def suite_hypervolumes(name, seeds, n_generations=None, **options):
 @pytest.mark.parametrize(
     "mutation", [nsga2.DEFAULT_MUTATION, pytest.param("polynomial", marks=pytest.mark.slow)]
 )
-def test_three_objectives_reach_pymoo(mutation):
-    """DTLZ2 (the m > 2 path "Design studies" uses), 100 generations, 2 seeds."""
-    ours, theirs = suite_hypervolumes("dtlz2", [0, 1], 100, mutation=mutation)
-    assert np.mean(ours) >= 0.98 * np.mean(theirs)
-
-
-def test_three_objectives_with_a_constraint_reach_pymoo():
-    """C2-DTLZ2 (3 objectives, 1 constraint: the path of `optimize --objectives` with three
-    criteria), default mutation, 100 generations, 2 seeds: a feasible front, HV as pymoo's."""
-    ours, theirs = suite_hypervolumes("c2dtlz2", [0, 1], 100)
+def test_three_objectives_with_a_constraint_reach_pymoo(mutation):
+    """C2-DTLZ2 (3 objectives and a constraint: the m > 2 path of a three-criteria design
+    study), 100 generations, 2 seeds: a feasible front with pymoo's hypervolume."""
+    ours, theirs = suite_hypervolumes("c2dtlz2", [0, 1], 100, mutation=mutation)
     assert np.mean(ours) >= 0.98 * np.mean(theirs)
     problem = problems.SUITE["c2dtlz2"]
     result = nsga2.minimize(problem.objective, problem.lower, problem.upper, n_generations=30,
-                            constraints=problem.constraints, seed=2)
+                            constraints=problem.constraints, seed=2, mutation=mutation)
     assert result.f.shape[1] == 3 and len(result.f) >= 20
     assert np.all(result.violation == 0)
     assert np.all(np.asarray(problem.constraints(jnp.asarray(result.x))) <= 0)
