@@ -533,8 +533,13 @@ def test_unrolled_threefry_is_jax_threefry(seed):
     same(jax.random.key_data(jax.random.key(seed, impl=THREEFRY_UNROLLED)), data)
 
 
-@pytest.mark.parametrize("n", [1, 2, 7, 200, 1500, 65536, 65537])
+@pytest.mark.parametrize("n", [pytest.param(1, marks=pytest.mark.slow),
+                               pytest.param(2, marks=pytest.mark.slow), 7,
+                               pytest.param(200, marks=pytest.mark.slow), 1500,
+                               pytest.param(65536, marks=pytest.mark.slow), 65537])
 def test_lexsort_equals_jnp_lexsort_with_ties_nan_and_signed_zeros(n):
+    # (CI runs the sizes that take each path: 7 and 1500 radix passes with a partial last
+    # vector, 65,537 the multi-array sort above RADIX_MAX; the other sizes are marked slow.)
     """Radix passes up to RADIX_MAX (65,536) items, one multi-array sort above."""
     from qcm_jax.nsga2._order import lexsort as lexsort_eager
 
