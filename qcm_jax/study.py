@@ -14,9 +14,13 @@ from pathlib import Path
 import numpy as np
 
 from qcm_jax import cases as cases_lib
-from qcm_jax import criteria, io, nsga2, scenario as sc_lib, selection, tables
+from qcm_jax import criteria, files, nsga2, scenario as sc_lib, selection, serialize, tables
+from qcm_jax.checkpoints import load_checkpoint, save_checkpoint
+from qcm_jax.csv_writer import write_csv
+from qcm_jax.metadata import run_meta
 from qcm_jax.design import DesignSpace, hardware, parse_vary, suspension_columns
 from qcm_jax.errors import InputError
+from qcm_jax.simulate import kernel_name
 from qcm_jax.optimize import (
     METRICS,
     DesignProblem,
@@ -119,7 +123,7 @@ def run_nsga(problem, seeds, *, pop_size, n_generations, ga_seed, checkpoint: Pa
     state = None
     past = {k: np.zeros(0) for k in ("generation", "hypervolume", "n_fronts", "spread")}
     if resume and checkpoint is not None and checkpoint.exists():
-        arrays, saved = io.load_checkpoint(checkpoint)
+        arrays, saved = load_checkpoint(checkpoint)
         if saved.get("problem") != meta["problem"]:
             raise InputError(f"--resume {checkpoint.parent}: the checkpoint is of another "
                              "problem (settings differ)")
@@ -137,7 +141,7 @@ def run_nsga(problem, seeds, *, pop_size, n_generations, ga_seed, checkpoint: Pa
                                        or generation == n_generations):
             arrays = nsga2.state_to_arrays(st)
             arrays.update({f"history_{k}": np.asarray(v) for k, v in records.items()})
-            io.save_checkpoint(checkpoint, arrays, {**meta, "generation": int(generation)})
+            save_checkpoint(checkpoint, arrays, {**meta, "generation": int(generation)})
         if on_generation is not None:
             on_generation(1)
         return False
@@ -210,7 +214,8 @@ def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, gr
     seeds = sc_lib.road_seeds(settings)
     problem = problem_from_settings(settings)
     polish = o["polish"] if polish is None else polish
-    meta = io.run_meta(settings, seeds=seeds.tolist(), command=command)
+    meta = run_meta(settings, seeds=seeds.tolist(), command=command,
+                    kernel=kernel_name(problem.method))
     meta["command_name"] = "optimize"
     meta["problem"] = repr(problem) + f" seeds={seeds.tolist()} pop={o['pop']} " \
         f"ga_seed={o['ga_seed']} version={meta.get('version')}"
@@ -220,11 +225,11 @@ def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, gr
         runs.append(("one_road", one, seeds[:1], CHECKPOINT_ONE_ROAD))
     fronts = {}
     for name, prob, sd_seeds, ckpt in runs:
-        run_meta = {**meta, "problem": meta["problem"] + f" run={name}"}
+        part_meta = {**meta, "problem": meta["problem"] + f" run={name}"}
         result, history = run_nsga(
             prob, sd_seeds, pop_size=o["pop"], n_generations=o["generations"],
             ga_seed=o["ga_seed"], checkpoint=None if out is None else out / ckpt,
-            checkpoint_every=o["checkpoint_every"], resume=resume, meta=run_meta,
+            checkpoint_every=o["checkpoint_every"], resume=resume, meta=part_meta,
             on_generation=progress,
         )
         x = np.asarray(result.x, np.float64)
@@ -285,10 +290,10 @@ def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, gr
     }
     if out is not None:
         history = main["history"]
-        io.write_csv(out / "pareto.csv", pareto)
-        io.write_csv(out / "history.csv", history)
-        io.write_csv(out / "table5.csv", t5)
-        io.atomic_write_text(out / "table5.md", _table5_markdown(t5, best, rule, base))
+        write_csv(out / "pareto.csv", pareto)
+        write_csv(out / "history.csv", history)
+        write_csv(out / "table5.csv", t5)
+        files.atomic_write_text(out / "table5.md", _table5_markdown(t5, best, rule, base))
         if figures:
             if tuple(problem.objectives) == ("acc_rms", "fdyn_rms"):
                 _pareto_figure(out, fronts, f, gf, recommended, settings, best,
@@ -296,8 +301,8 @@ def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, gr
             else:
                 _objectives_figure(out, problem, f, gf, best, settings, main["history"])
         meta_out = {**meta, "summary": summary}
-        io.write_json(out / "run.json", meta_out)
-        io.write_json(out / "meta.json", meta)
+        serialize.write_json(out / "run.json", meta_out)
+        serialize.write_json(out / "meta.json", meta)
     summary["pareto"] = pareto
     summary["table5"] = t5
     summary["fronts"] = fronts
@@ -325,7 +330,7 @@ def _pareto_figure(out, fronts, f, gf, recommended, settings, best, fdyn_limit):
                  f[best, 0], f[best, 1])
     fig = plots.plot_pareto(curves, reference=reference, highlight=highlight,
                             title=title, fdyn_limit=fdyn_limit)
-    io.save_figure(fig, out / "fig8_pareto.png")
+    files.save_figure(fig, out / "fig8_pareto.png")
     _history_figure(out, fronts["main"]["history"], title)
 
 
@@ -335,7 +340,7 @@ def _history_figure(out, h, title):
     if len(h["generation"]):
         fig = plots.plot_history(h["generation"], h["hypervolume"], h["n_fronts"],
                                  title=f"NSGA-II convergence: {title}")
-        io.save_figure(fig, out / "history.png")
+        files.save_figure(fig, out / "history.png")
 
 
 def _objectives_figure(out, problem, f, gf, best, settings, history):
@@ -348,7 +353,7 @@ def _objectives_figure(out, problem, f, gf, best, settings, history):
     reference = None if gf is None or not len(gf) else ("dense grid's front", gf)
     fig = plots.plot_objectives(f, problem.objectives, reference=reference,
                                 highlight=("recommended (Table 5 rule)", f[best]), title=title)
-    io.save_figure(fig, out / "fig8_pareto.png")
+    files.save_figure(fig, out / "fig8_pareto.png")
     _history_figure(out, history, title)
 
 

@@ -426,7 +426,7 @@ def test_run_meta_records_the_kernel_it_is_told():
         run_meta({}, kernel="lsim")
 
 
-FILE_MODULES = ("io", "files", "serialize", "csv_writer", "metadata", "checkpoints")
+FILE_MODULES = ("files", "serialize", "csv_writer", "metadata", "checkpoints")
 
 
 def test_file_modules_do_not_import_the_kernels():
@@ -480,14 +480,11 @@ def test_a_spectral_run_writes_its_meta_without_building_the_native_kernel(tmp_p
         assert json.loads(meta_file.read_text())["jax"]["kernel"] == "spectral"
 
 
-def test_io_keeps_the_old_names_for_callers_not_yet_moved():
-    from qcm_jax import checkpoints, csv_writer, io, serialize
+def test_io_is_gone_every_caller_moved():
+    # The split is finished: the old module does not exist, so nothing can import it by habit.
+    import importlib.util
 
-    assert io.run_meta is metadata.run_meta and io.write_csv is csv_writer.write_csv
-    assert io._project_version is metadata.project_version and io._git_state is metadata.git_state
-    assert io.load_checkpoint is checkpoints.load_checkpoint and io.write_npz is serialize.write_npz
-    assert io.prepare_out_dir is files.prepare_out_dir and io.OutputError is files.OutputError
-    assert set(io.__all__) <= set(dir(io))
+    assert importlib.util.find_spec("qcm_jax.io") is None
 
 
 # ---- checkpoints -----------------------------------------------------------------------------
@@ -625,7 +622,7 @@ def test_checkpoint_refuses_reserved_names_and_objects(tmp_path):
 
 def test_no_pickle_or_eval_in_sources():
     root = Path(files.__file__).parent
-    for name in ("io.py", "files.py", "serialize.py", "checkpoints.py", "config.py"):
+    for name in ("files.py", "serialize.py", "checkpoints.py", "config.py"):
         source = (root / name).read_text()
         assert "allow_pickle=True" not in source
         assert not re.search(r"^\s*(import|from)\s+pickle", source, re.MULTILINE)

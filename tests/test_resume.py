@@ -22,7 +22,9 @@ from pathlib import Path
 
 import pytest
 
-from qcm_jax import cli, io
+from qcm_jax import cli
+from qcm_jax.checkpoints import CheckpointError, load_checkpoint
+from qcm_jax.metadata import project_version
 
 GENERATIONS = 200  # 2–15 ms each on this machine; the run is frozen (SIGSTOP) to be read
 OPTIMIZE = ["optimize", "--pop", "16", "--generations", str(GENERATIONS),
@@ -44,8 +46,8 @@ def _checkpoint_generation(path: Path) -> int | None:
     if not path.exists():
         return None
     try:
-        return int(io.load_checkpoint(path)[1]["generation"])
-    except io.CheckpointError:  # replaced between exists() and open(): read it next time
+        return int(load_checkpoint(path)[1]["generation"])
+    except CheckpointError:  # replaced between exists() and open(): read it next time
         return None
 
 
@@ -101,7 +103,7 @@ def test_killed_run_resumes_to_the_uninterrupted_result(runs):
     for name in ("pareto.csv", "history.csv", "table5.csv"):
         resumed = (runs["killed"] / name).read_bytes()
         assert resumed == (runs["reference"] / name).read_bytes(), f"{name} differs"
-    assert io.load_checkpoint(runs["killed"] / "checkpoint.npz")[1]["generation"] == GENERATIONS
+    assert load_checkpoint(runs["killed"] / "checkpoint.npz")[1]["generation"] == GENERATIONS
 
 
 def _files(folder: Path) -> dict:
@@ -213,7 +215,7 @@ def other_version_run(tmp_path_factory):
     folder = tmp_path_factory.mktemp("versions") / "run"
     assert cli.main([*SMALL, "--out", str(folder)]) == 0
     run = json.loads((folder / "run.json").read_text())
-    assert run["qcm_jax_version"] == io._project_version()  # the key the check reads
+    assert run["qcm_jax_version"] == project_version()  # the key the check reads
     run["qcm_jax_version"] = "0.0.1-older"
     (folder / "run.json").write_text(json.dumps(run))
     return folder
@@ -227,7 +229,7 @@ def test_resume_of_another_versions_run_is_refused(other_version_run, tmp_path, 
     err = capsys.readouterr().err
     lines = err.splitlines()
     assert len(lines) == 1 and lines[0].startswith("qcm-jax: error: "), lines
-    assert "0.0.1-older" in lines[0] and io._project_version() in lines[0]
+    assert "0.0.1-older" in lines[0] and project_version() in lines[0]
     assert "--allow-other-version" in lines[0]
     assert _files(folder) == before
 
@@ -238,4 +240,4 @@ def test_resume_of_another_versions_run_when_allowed(other_version_run, tmp_path
     assert cli.main(["optimize", "--resume", str(folder), "--allow-other-version",
                      "--quiet"]) == 0, capsys.readouterr().err
     assert json.loads((folder / "run.json").read_text())["qcm_jax_version"] == \
-        io._project_version()  # the finished run records the version that finished it
+        project_version()  # the finished run records the version that finished it

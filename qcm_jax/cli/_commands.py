@@ -136,7 +136,8 @@ def _road_ks(settings) -> list[tuple[str, float, str | None]]:
 
 
 def _cmd_road(args) -> int:
-    from qcm_jax import descriptors, io, limits, scenario as sc
+    from qcm_jax import descriptors, files, limits, scenario as sc
+    from qcm_jax.csv_writer import write_csv
     from qcm_jax.road import validate_road
 
     road_flags = [f for f in _SCENARIO_FLAGS if f[1] in ("road", "simulation")]
@@ -175,17 +176,17 @@ def _cmd_road(args) -> int:
                  f"w = {base.road.waviness:g}, seed{'s' if len(seeds) > 1 else ''} {seeds[0]}"
                  + (f"…{seeds[-1]}" if len(seeds) > 1 else ""))
     if args.out:  # x and h: the file --road-file reads back to the same numbers
-        io.write_csv(args.out, columns, float_format="%.17g")
+        write_csv(args.out, columns, float_format="%.17g")
     if args.plot or args.psd:
         from qcm_jax import plots
 
         if args.plot:
             profiles = [(rs.label if len(rs.seeds) == 1 else f"{rs.label}, seed {rs.seeds[0]}",
                          rs.x, rs.heights[0]) for rs in sets]
-            io.save_figure(plots.plot_roads(profiles, title=title), args.plot)
+            files.save_figure(plots.plot_roads(profiles, title=title), args.plot)
         if args.psd:
             psds = [(rs.label, rs.psd_n, rs.psd, rs.model_gd_n0) for rs in sets]
-            io.save_figure(plots.plot_road_psd(psds, title=title), args.psd)
+            files.save_figure(plots.plot_road_psd(psds, title=title), args.psd)
     rows = [{"road": rs.label, "k": rs.k, "seed": None if measured else int(seed),
              **d.as_dict()} for rs in sets for seed, d in zip(rs.seeds, rs.descriptors)]
     if args.json:
@@ -365,7 +366,8 @@ def _cmd_response(args) -> int:
 
 def _resume_settings(args, given: bool) -> dict:
     """The settings a ``--resume DIR`` run continues with, or a one-line error."""
-    from qcm_jax import io, scenario as sc
+    from qcm_jax import scenario as sc
+    from qcm_jax.metadata import project_version
 
     folder = Path(args.resume)
     run_file = folder / "run.json"
@@ -375,7 +377,7 @@ def _resume_settings(args, given: bool) -> dict:
         saved = json.loads(run_file.read_text())
     except (OSError, ValueError):
         raise UsageError(f"--resume {folder}: run.json is unreadable or corrupt") from None
-    version, made_by = io._project_version(), saved.get("qcm_jax_version")
+    version, made_by = project_version(), saved.get("qcm_jax_version")
     if made_by != version and not args.allow_other_version:
         # Another version may draw other numbers from the same checkpoint: not the same run.
         raise UsageError(f"--resume {folder}: made by qcm-jax {made_by or '(unknown version)'}, "
@@ -405,7 +407,9 @@ def _grid(settings):
 
 
 def _cmd_optimize(args) -> int:
-    from qcm_jax import io, study
+    from qcm_jax import files, serialize, study
+    from qcm_jax.metadata import run_meta
+    from qcm_jax.simulate import kernel_name
     from qcm_jax.optimize import METRICS
     from qcm_jax.progress import Progress
 
@@ -433,18 +437,19 @@ def _cmd_optimize(args) -> int:
         _check_optimize_sizes(settings, None if args.no_grid else _grid(settings), problem)
         validate_problem(problem)
         if out_dir is not None and not args.resume and _writer():
-            io.check_out_dir(out_dir, force=args.force)
+            files.check_out_dir(out_dir, force=args.force)
     o = settings["optimize"]
     runs = 1 + (settings["simulation"]["seeds"] > 1)
     if out_dir is not None and _writer():
-        out_dir = io.prepare_out_dir(out_dir, force=True) if args.resume else \
-            io.prepare_out_dir(out_dir, force=args.force)
-        meta = io.run_meta(settings, seeds=list(map(int, study.sc_lib.road_seeds(settings))),
-                           command=[PROG, *sys.argv[1:]])
+        out_dir = files.prepare_out_dir(out_dir, force=True) if args.resume else \
+            files.prepare_out_dir(out_dir, force=args.force)
+        meta = run_meta(settings, seeds=list(map(int, study.sc_lib.road_seeds(settings))),
+                        kernel=kernel_name(settings["simulation"]["method"]),
+                        command=[PROG, *sys.argv[1:]])
         meta["command_name"] = "optimize"
         meta["status"] = "running"
         if not (out_dir / "run.json").exists() or not args.resume:
-            io.write_json(out_dir / "run.json", meta)
+            serialize.write_json(out_dir / "run.json", meta)
     with Progress(o["generations"] * runs, "optimize", enabled=_progress_enabled(args)) as bar:
         summary = study.optimize_study(
             settings, out_dir if _writer() else None, resume=bool(args.resume),
