@@ -46,7 +46,7 @@ from qcm_jax.simulate import (
     validate_scenario,
 )
 from qcm_jax.spectral import harmonic_frequencies_hz, spectral_rms
-from qcm_jax.types import METHODS, METRIC_NAMES, Metrics
+from qcm_jax.types import METHODS, METRIC_NAMES, Metrics, Vehicle
 from qcm_jax.vehicle import stiffness_damping
 
 __all__ = ["METRICS", "DesignProblem", "Front", "evaluate_designs", "evaluate_points",
@@ -222,12 +222,47 @@ def _road_spec(problem: DesignProblem, k):
     return road if k is None else road._replace(k=float(k), iso_class=None)
 
 
-def objective_args(problem: DesignProblem, seeds):
-    """The data argument of the objective, one entry per group of cases with one speed.
+class _Physics(NamedTuple):
+    """The numbers of a problem that its compiled objective takes as data (so a new mass, tyre,
+    time step or road roughness compiles nothing)."""
 
-    Time method: each entry is that speed's road inputs ``(rows, T_in)``, rows K-major
-    (``n_K · n_seeds``, at least 2: a single road is duplicated so that the kernel never sees a
-    length-1 axis). Spectral: each entry is ``(freqs (H,), amps (n_K, H))``.
+    vehicle: Vehicle  # the scenario's, each field a 0-d array (static_force None or an array)
+    dt: jax.Array  # s
+    n_settle: jax.Array  # int32, samples driven before the statistics start
+    static: jax.Array | None  # (n_cases,) F_stat of each case's vehicle, N, None when m_s varies
+
+
+def _physics(problem: DesignProblem) -> _Physics:
+    dtype = check_dtype(problem.dtype)
+    sc = problem.scenario
+    # numpy arrays: the objective's arguments, nothing computed (or compiled) here
+    vehicle = Vehicle(*(None if f is None else np.asarray(f, dtype) for f in sc.vehicle))
+    static = None
+    if "sprung_mass" not in problem.space.names:  # each case's F_stat as simulate computes it
+        static = np.asarray([cases_lib.case_scenario(sc, c).vehicle.static_load
+                             for c in cases_lib.case_grid(problem.cases)], dtype)
+    return _Physics(vehicle, np.asarray(sc.dt, dtype), np.asarray(settle_steps(sc), np.int32),
+                    static)
+
+
+def _structure(problem: DesignProblem) -> DesignProblem:
+    """The problem with every number that travels as data (:class:`_Physics`, the roads) set
+    to a placeholder: what the compiled objective depends on, its cache key."""
+    sc = problem.scenario
+    vehicle = Vehicle(0.0, 0.0, 0.0, 0.0, None if sc.vehicle.static_force is None else 0.0)
+    road = sc.road._replace(k=0.0, iso_class=None, n0=0.0, waviness=0.0, profile=None)
+    return problem._replace(scenario=sc._replace(vehicle=vehicle, road=road, dt=0.0,
+                                                 settle_time=0.0))
+
+
+def objective_args(problem: DesignProblem, seeds):
+    """The data argument of the objective: ``(per speed, physics)``.
+
+    ``per speed`` has one entry per group of cases with one speed. Time method: each entry is
+    that speed's road inputs ``(rows, T_in)``, rows K-major (``n_K · n_seeds``, at least 2: a
+    single road is duplicated so that the kernel never sees a length-1 axis). Spectral: each
+    entry is ``(freqs (H,), amps (n_K, H))``. ``physics`` holds the vehicle, ``dt``, the
+    settling samples and each case's static load.
     """
     dtype = check_dtype(problem.dtype)
     seeds = np.atleast_1d(np.asarray(seeds))
@@ -246,20 +281,24 @@ def objective_args(problem: DesignProblem, seeds):
         if roads.shape[0] == 1:
             roads = jnp.concatenate([roads, roads], axis=0)
         data.append(roads)
-    return tuple(data)
+    return tuple(data), _physics(problem)
 
 
 def problem_roads(problem: DesignProblem, seeds) -> jax.Array:
     """The nominal speed's road inputs (:func:`objective_args`' first entry, time method)."""
-    return objective_args(problem._replace(method="time"), seeds)[0]
+    return objective_args(problem._replace(method="time"), seeds)[0][0]
 
 
-def _case_vehicles(problem: DesignProblem, x):
-    """Each case's vehicle for design points ``x (n, d)``: fields numbers or ``(n,)``."""
+def _case_vehicles(problem: DesignProblem, x, static=None):
+    """Each case's vehicle for design points ``x (n, d)``: fields numbers or ``(n,)``; with
+    ``static (n_cases,)`` each case's F_stat is given (computed on the host, as simulate does)."""
     base = vehicle_of(problem.space, x, problem.scenario.vehicle)
-    return [base._replace(**{k: v for k, v in case.items()
-                             if k in cases_lib.VEHICLE_PARAMETERS})
-            for case in cases_lib.case_grid(problem.cases)]
+    out = []
+    for i, case in enumerate(cases_lib.case_grid(problem.cases)):
+        vehicle = base._replace(**{k: v for k, v in case.items()
+                                   if k in cases_lib.VEHICLE_PARAMETERS})
+        out.append(vehicle if static is None else vehicle._replace(static_force=static[i]))
+    return out
 
 
 def _lane_vehicle(vehicles, n_designs: int, n_repeat: int, dtype):
@@ -286,16 +325,18 @@ def _lane_vehicle(vehicles, n_designs: int, n_repeat: int, dtype):
 def _simulated(problem: DesignProblem, x, data, n_seeds: int) -> Metrics:
     """Metrics of design points ``x (n, d)`` in every case on every road, traced: fields
     ``(n_cases, n_seeds, n)`` (spectral: ``(n_cases, 1, n)``)."""
+    per_speed, phys = data
+    problem = problem._replace(scenario=problem.scenario._replace(vehicle=phys.vehicle))
     sc = problem.scenario
     dtype = check_dtype(problem.dtype)
     x = x.astype(dtype)
     n = x.shape[0]
     k_s, b_s = hardware(problem.space, x, nominal_vehicle(problem, x).sprung_mass)
-    vehicles = _case_vehicles(problem, x)
+    vehicles = _case_vehicles(problem, x, phys.static)
     n_cases = len(vehicles)
     per_case = [None] * n_cases
     weighted = sc.comfort == "weighted"
-    for group, entry in zip(_groups(problem), data):
+    for group, entry in zip(_groups(problem), per_speed):
         if problem.method == "spectral":
             freqs, amps = entry
             for i, k in zip(group.cases, group.k_of_case):
@@ -309,11 +350,11 @@ def _simulated(problem: DesignProblem, x, data, n_seeds: int) -> Metrics:
         members = [vehicles[i] for i in group.cases]
         road_of = jnp.concatenate([jnp.repeat(jnp.arange(n_seeds, dtype=jnp.int32) + k * n_seeds,
                                               n) for k in group.k_of_case])
-        sizes = jnp.array([settle_steps(group.scenario), roads.shape[1]], jnp.int32)
+        sizes = jnp.stack([phys.n_settle, jnp.asarray(roads.shape[1], jnp.int32)])
         m = lane_metrics(_lane_vehicle(members, n, n_seeds, dtype),
                          jnp.tile(k_s, n_seeds * len(members)),
                          jnp.tile(b_s, n_seeds * len(members)), road_of, roads, sizes,
-                         group.scenario.dt, hold=sc.hold, comfort=sc.comfort, dtype=dtype,
+                         phys.dt, hold=sc.hold, comfort=sc.comfort, dtype=dtype,
                          kernel=native.resolve(None))
         for j, i in enumerate(group.cases):
             per_case[i] = Metrics(*(f.reshape(len(members), n_seeds, n)[j] for f in m))
@@ -348,15 +389,21 @@ def _safety_limit(vehicle):
     return (1.0 - SAFE_MARGIN) * vehicle.static_load
 
 
-@functools.lru_cache(maxsize=32)
 def make_objective(problem: DesignProblem):
     """``(objective, constraints)`` for NSGA-II; each maps ``(x (pop, d), data)`` to
     ``(pop, m)`` and ``(pop, n_con)`` (``constraints`` is None without constraints).
 
     ``data`` is :func:`objective_args`'. The simulator is traced into the caller's program, so
-    JAX differentiates it and the program is cached on disk. Cached per problem, so repeated
-    runs reuse the compiled NSGA-II step.
+    JAX differentiates it and the program is cached on disk. The functions depend only on the
+    problem's structure (:func:`_structure`): problems that differ in the vehicle, ``dt`` or the
+    road's roughness share them, and with them NSGA-II's compiled generation; those numbers
+    come in ``data``.
     """
+    return _make_objective(_structure(problem))
+
+
+@functools.lru_cache(maxsize=32)
+def _make_objective(problem: DesignProblem):
     n_seeds = problem.n_seeds
 
     def statistics(x, data):
@@ -372,7 +419,12 @@ def make_objective(problem: DesignProblem):
 
     def constraints(x, data):
         stats = statistics(x, data)
-        limit = _safety_limit(nominal_vehicle(problem, x.astype(check_dtype(problem.dtype))))
+        phys = data[1]
+        if phys.static is not None:  # the nominal case's F_stat
+            limit = (1.0 - SAFE_MARGIN) * phys.static[0]
+        else:  # each design's own (its sprung mass varies)
+            live = problem._replace(scenario=problem.scenario._replace(vehicle=phys.vehicle))
+            limit = _safety_limit(nominal_vehicle(live, x.astype(check_dtype(problem.dtype))))
         return jnp.stack(_constraint_values(problem, stats, limit), axis=-1)
 
     return objective, constraints

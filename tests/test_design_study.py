@@ -150,12 +150,47 @@ def test_load_cases_cost_simulations_not_compilations():
         for masses in ((250.0,), (250.0, 280.0, 310.0, 340.0)):
             problem = opt.DesignProblem(scenario=SHORT, cases=(("sprung_mass", masses),))
             objective, _ = opt.make_objective(problem)
+            data = opt.objective_args(problem, [0])
             before = len(compiles)
-            jax.block_until_ready(jax.jit(objective)(x, opt.objective_args(problem, [0])))
+            jax.block_until_ready(jax.jit(objective)(x, data))
             counts.append(len(compiles) - before)
     finally:
         jax.monitoring.unregister_event_duration_listener(listener)
     assert counts[0] == counts[1] == 1  # one program for the objective, whatever the cases
+
+
+def test_a_new_vehicle_or_road_compiles_no_new_objective():
+    # The objective's numbers are data: a heavier car, a rougher road and a new tyre share the
+    # first problem's functions and compiled program (a new dt or speed changes the number of
+    # samples, so the roads' shape: that does compile).
+    compiles = []
+
+    def listener(event, duration, **_):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles.append(duration)
+
+    base = opt.DesignProblem(scenario=SHORT, constraints=(("travel_max", "<=", 0.02),))
+    other = base._replace(scenario=SHORT._replace(
+        vehicle=q.Vehicle(sprung_mass=330.0, tyre_stiffness=180000.0),
+        road=SHORT.road._replace(k=3.0)))
+    objective, constraints = opt.make_objective(base)
+    assert opt.make_objective(other) == (objective, constraints)
+    jitted = jax.jit(lambda x, data: (objective(x, data), constraints(x, data)))
+    x = np.array([[1.2, 0.3], [2.5, 0.5]], np.float32)
+    jax.block_until_ready(jitted(x, opt.objective_args(base, [0])))
+    data = opt.objective_args(other, [0])
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        got_f, got_g = jitted(x, data)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    assert not compiles
+    k_s, b_s = q.stiffness_damping(330.0, x[:, 0].astype(np.float64), x[:, 1].astype(np.float64))
+    m = q.simulate(other.scenario, k_s, b_s, [0])
+    np.testing.assert_allclose(np.asarray(got_f), np.stack([m.acc_rms[0], m.fdyn_rms[0]], -1),
+                               rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(got_g)[:, 0], np.asarray(m.travel_max[0]) - 0.02,
+                               rtol=1e-4, atol=1e-7)
 
 
 def test_hardware_of_each_spelling():
