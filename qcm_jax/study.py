@@ -218,7 +218,7 @@ def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, gr
                     kernel=kernel_name(problem.method))
     meta["command_name"] = "optimize"
     meta["problem"] = repr(problem) + f" seeds={seeds.tolist()} pop={o['pop']} " \
-        f"ga_seed={o['ga_seed']} version={meta.get('version')}"
+        f"ga_seed={o['ga_seed']} version={meta.get('qcm_jax_version')}"
     runs = [("main", problem, seeds, CHECKPOINT)]
     if len(seeds) > 1:  # also the paper's one-road front, for the figure
         one = problem._replace(n_seeds=1)
