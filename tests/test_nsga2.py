@@ -268,7 +268,9 @@ ZDT_LOWER, ZDT_UPPER = problems.zdt_bounds(30)
 
 @pytest.mark.parametrize(
     "objective, threshold",
-    [(problems.zdt1, 0.86), (problems.zdt2, 0.52), (problems.zdt3, 1.30)],
+    [(problems.zdt1, 0.86),  # in CI; ZDT2-3 slow (each a compile; the suite covers them)
+     pytest.param(problems.zdt2, 0.52, marks=pytest.mark.slow),
+     pytest.param(problems.zdt3, 1.30, marks=pytest.mark.slow)],
     ids=["zdt1", "zdt2", "zdt3"],
 )
 def test_zdt_hypervolume(objective, threshold):
@@ -402,7 +404,9 @@ def test_resume_from_npz_checkpoint_equals_uninterrupted_run(tmp_path):
         )
 
 
-@pytest.mark.parametrize("mutation", nsga2.MUTATIONS)
+@pytest.mark.parametrize("mutation", [m if m == nsga2.DEFAULT_MUTATION else
+                                      pytest.param(m, marks=pytest.mark.slow)
+                                      for m in nsga2.MUTATIONS])  # the default in CI
 def test_callback_and_chunking_never_change_the_numbers(mutation):
     # Before every generation ran in one compiled scan, a run driven per generation from
     # Python (with a callback) and a scanned run differed in the last bits for the Gaussian
@@ -513,7 +517,8 @@ def test_state_of_another_shape_is_rejected():
 # ---------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("seed", [0, 1, 12345, 2**31 + 7])
+@pytest.mark.parametrize("seed", [0, pytest.param(1, marks=pytest.mark.slow),
+                                  pytest.param(12345, marks=pytest.mark.slow), 2**31 + 7])
 def test_unrolled_threefry_is_jax_threefry(seed):
     from qcm_jax.nsga2._random import THREEFRY_UNROLLED
 
