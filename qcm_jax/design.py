@@ -114,7 +114,7 @@ def parse_vary(text: str) -> tuple[str, float, float]:
     return name, lo, hi
 
 
-def validate_space(space: DesignSpace, vehicle: Vehicle) -> None:
+def validate_space(space: DesignSpace) -> None:
     """``ValueError`` naming the variable for anything that cannot be a design space."""
     names = space.names
     if not names:

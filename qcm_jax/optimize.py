@@ -42,14 +42,12 @@ from qcm_jax.simulate import (
     drive,
     lane_metrics,
     settle_steps,
-    simulate,
     validate_scenario,
 )
 from qcm_jax.spectral import harmonic_frequencies_hz, spectral_rms
 from qcm_jax.types import METHODS, METRIC_NAMES, Metrics, Vehicle
-from qcm_jax.vehicle import stiffness_damping
 
-__all__ = ["METRICS", "DesignProblem", "Front", "evaluate_designs", "evaluate_points",
+__all__ = ["METRICS", "DesignProblem", "Front", "evaluate_points",
            "point_statistics", "make_objective", "objective_args", "optimize", "pareto_polish",
            "nondominated", "parse_constraint", "validate_problem", "problem_constraints",
            "nominal_vehicle"]
@@ -143,7 +141,7 @@ def problem_constraints(problem: DesignProblem) -> tuple:
 def validate_problem(problem: DesignProblem) -> None:
     """``ValueError`` naming the setting for anything outside physical sense."""
     sc = problem.scenario
-    validate_space(problem.space, sc.vehicle)
+    validate_space(problem.space)
     objectives = tuple(problem.objectives)
     if not 2 <= len(objectives) <= 3:
         raise ValueError(f"objectives = {', '.join(objectives) or '(none)'}: give 2 or 3")
@@ -282,11 +280,6 @@ def objective_args(problem: DesignProblem, seeds):
             roads = jnp.concatenate([roads, roads], axis=0)
         data.append(roads)
     return tuple(data), _physics(problem)
-
-
-def problem_roads(problem: DesignProblem, seeds) -> jax.Array:
-    """The nominal speed's road inputs (:func:`objective_args`' first entry, time method)."""
-    return objective_args(problem._replace(method="time"), seeds)[0][0]
 
 
 def _case_vehicles(problem: DesignProblem, x, static=None):
@@ -467,13 +460,6 @@ def feasible(problem: DesignProblem, x, stats: dict) -> np.ndarray:
     for g in _constraint_values(problem, stats, limit):
         ok &= np.asarray(g) <= 0
     return ok
-
-
-def evaluate_designs(scenario: Scenario, fn_hz, xi, seeds, *, method="time", dtype=np.float32):
-    """Per-seed metrics of designs given as (f_ns, ξ_s): :func:`simulate` on (k_s, b_s)."""
-    k_s, b_s = stiffness_damping(scenario.vehicle.sprung_mass, np.asarray(fn_hz, np.float64),
-                                 np.asarray(xi, np.float64))
-    return simulate(scenario, k_s, b_s, seeds, method=method, dtype=dtype)
 
 
 def nondominated(f: np.ndarray) -> np.ndarray:

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from qcm_jax import cases, criteria
-from qcm_jax.simulate import Scenario, simulate
+from qcm_jax.simulate import Scenario
 
 __all__ = ["CONDITIONS", "condition_scenario", "evaluate_conditions", "table5_columns",
            "recommend", "paper_table5", "paper_comparison_columns"]

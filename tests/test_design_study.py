@@ -217,7 +217,7 @@ def test_hardware_of_each_spelling():
 def test_vary_errors_name_the_variable(text, message):
     with pytest.raises(ValueError, match=message):
         space = design.DesignSpace(variables=(design.parse_vary(text),), fixed=(("xi", 0.2),))
-        design.validate_space(space, q.Vehicle())
+        design.validate_space(space)
 
 
 def test_optimize_cli_varies_a_vehicle_parameter(tmp_path):
