@@ -112,7 +112,7 @@ def run_kernel_only(sc, batches, repeats: int, peak_gflops: float):
 
     from qcm_jax import native
     from qcm_jax import road as road_lib
-    from qcm_jax.simulate import _coefficients, _lanes_vehicle, _pack, drive, n_steps
+    from qcm_jax.simulate import _c_masks, _coefficients, _lanes_vehicle, _pack, drive, n_steps
 
     steps = n_steps(sc)
     rows = []
@@ -130,7 +130,8 @@ def run_kernel_only(sc, batches, repeats: int, peak_gflops: float):
         road_of = jnp.repeat(jnp.arange(n_seeds, dtype=jnp.int32), n_designs)
         sizes = jnp.array([0, roads.shape[1]], jnp.int32)
         call = jax.jit(lambda p, r: native.recurrence(
-            p, r, road_of, sizes, n_states=4, n_outputs=3, c_mask=mask))
+            p, r, road_of, sizes, n_states=4, n_outputs=3, c_mask=mask,
+            damper_mask=_c_masks(sc.comfort)[1]))
         t = C.time_call(lambda: call(pack, roads), repeats)
         sims = n_seeds * n_designs
         gflops = sims * steps * C.FLOPS_PER_SIM_STEP / t.best_s / 1e9

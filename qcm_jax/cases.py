@@ -26,9 +26,10 @@ from qcm_jax.types import Metrics, Scenario
 __all__ = ["PARAMETERS", "STATISTICS", "parse_load", "case_grid", "case_scenario",
            "validate_cases", "evaluate", "reduce"]
 
-VEHICLE_PARAMETERS = ("sprung_mass", "unsprung_mass", "tyre_stiffness")
+VEHICLE_PARAMETERS = ("sprung_mass", "unsprung_mass", "tyre_stiffness", "tyre_damping")
 PARAMETERS = VEHICLE_PARAMETERS + ("speed", "road_k")
-UNITS = {"sprung_mass": "kg", "unsprung_mass": "kg", "tyre_stiffness": "N/m", "speed": "m/s",
+UNITS = {"sprung_mass": "kg", "unsprung_mass": "kg", "tyre_stiffness": "N/m",
+         "tyre_damping": "N·s/m", "speed": "m/s",
          "road_k": "-"}
 STATISTICS = ("mean", "quantile", "max")
 
@@ -64,7 +65,9 @@ def validate_cases(cases: tuple) -> None:
                 raise ValueError(f"load {name}={v}: expected finite numbers")
             if name == "road_k" and not -10 <= v <= 20:
                 raise ValueError(f"load road_k={v:g}: expected K in [-10, 20]")
-            if name != "road_k" and v <= 0:
+            if name == "tyre_damping" and v < 0:
+                raise ValueError(f"load {name}={v:g}: expected numbers >= 0 ({UNITS[name]})")
+            if name not in ("road_k", "tyre_damping") and v <= 0:
                 raise ValueError(f"load {name}={v:g}: expected numbers > 0 ({UNITS[name]})")
 
 

@@ -13,6 +13,7 @@ name                    unit        what
 ``sprung_mass``         kg          m_s
 ``unsprung_mass``       kg          m_p
 ``tyre_stiffness``      N/m         k_p
+``tyre_damping``        N·s/m       c_p (≥ 0; the paper's tyre has none)
 ======================  ==========  ============================================================
 
 (f_ns, ξ_s) and (k_s, b_s) are two spellings of the same suspension: a space varies at most one
@@ -21,8 +22,6 @@ is not varied is *fixed* (``DesignSpace.fixed``), e.g. ``ks = 16000`` with ``bs`
 damper study. The hardware of a point is always (k_s, b_s) with its vehicle: f_ns and ξ_s are
 converted by eq. 14 at the point's *nominal* sprung mass (its own when m_s is a variable, else
 the nominal load case's, else the scenario's).
-
-Tyre damping (c_p) is not in the model (the paper's tyre is a spring), so it is not a variable.
 """
 
 from __future__ import annotations
@@ -40,10 +39,10 @@ __all__ = ["VARIABLES", "UNITS", "DesignSpace", "PAPER_SPACE", "space", "parse_v
 
 STIFFNESS = ("fn", "ks")
 DAMPING = ("xi", "bs")
-VEHICLE_VARIABLES = ("sprung_mass", "unsprung_mass", "tyre_stiffness")
+VEHICLE_VARIABLES = ("sprung_mass", "unsprung_mass", "tyre_stiffness", "tyre_damping")
 VARIABLES = STIFFNESS + DAMPING + VEHICLE_VARIABLES
 UNITS = {"fn": "Hz", "xi": "-", "ks": "N/m", "bs": "N·s/m", "sprung_mass": "kg",
-         "unsprung_mass": "kg", "tyre_stiffness": "N/m"}
+         "unsprung_mass": "kg", "tyre_stiffness": "N/m", "tyre_damping": "N·s/m"}
 
 
 class DesignSpace(NamedTuple):
@@ -127,7 +126,7 @@ def validate_space(space: DesignSpace) -> None:
             raise ValueError(f"vary {name}: given twice")
         if not (math.isfinite(lo) and math.isfinite(hi)):
             raise ValueError(f"vary {name}={lo:g}:{hi:g}: the bounds must be finite numbers")
-        minimum = 0.0 if name in ("ks", "bs") else None
+        minimum = 0.0 if name in ("ks", "bs", "tyre_damping") else None
         if (minimum is None and lo <= 0) or (minimum is not None and lo < minimum):
             what = ">= 0" if minimum is not None else "> 0"
             raise ValueError(f"vary {name}={lo:g}:{hi:g}: the lower bound must be {what}")

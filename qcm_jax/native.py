@@ -95,7 +95,7 @@ def _unavailable(platform_name: str) -> str | None:
     if not hasattr(jax, "ffi") or not hasattr(jax.ffi, "include_dir"):
         return f"jax {jax.__version__} has no jax.ffi (it needs a newer jax)"
     try:
-        _library(4, 3, 0x51F)  # the unweighted quarter car: every shape builds the same way
+        _library(4, 3, 0x53F, 0x20)  # the unweighted quarter car: every shape builds alike
     except NativeError as err:
         return str(err)
     return None
@@ -137,34 +137,41 @@ def threads() -> int:
     return max(1, cores // max(1, jax.local_device_count("cpu")))
 
 
-def recurrence(coef, roads, road_of, sizes, *, n_states: int, n_outputs: int, c_mask: int):
+def recurrence(coef, roads, road_of, sizes, *, n_states: int, n_outputs: int, c_mask: int,
+               damper_mask: int = 0):
     """Run the kernel: statistics ``(n_outputs + 3, n_sims)``.
 
     Args:
         coef: ``(K, n_sims)`` rows A_d (row-major), A_d B_1 + B_0, B_1, C (row-major, zeros
-            where ``c_mask`` has no bit), C B_1 + D, F_stat; K = n² + 2n + m·n + m + 1.
+            where ``c_mask`` has no bit), C B_1 + D, F_dyn's coefficient of
+            u_{k+1} − u_{k−1} (c_p/2dt), F_stat; K = n² + 2n + m·n + m + 2.
         roads: ``(n_roads, T)`` input samples, the same dtype (float32 or float64).
         road_of: ``(n_sims,)`` int32, the row of ``roads`` each simulation drives.
         sizes: ``(2,)`` int32 (n_settle, n_valid): samples advanced but not measured, and
             samples used (≤ T; the rest of each row is never read). Data, not attributes: a
             new step count compiles nothing.
         c_mask: bit ``m * n_states + j`` set where C[m, j] is structurally nonzero.
+        damper_mask: the bits of ``c_mask`` that are nonzero only with a tyre damper: a vector
+            of lanes whose damper terms are all zero skips them (and the previous sample).
 
     Returns:
         Σ y_m² for each output, max |F_dyn|, the count of samples with F_dyn < −F_stat and
         max |travel| (output 2).
     """
     dtype = np.dtype(coef.dtype)
-    name = _library(n_states, n_outputs, c_mask)[{np.float32: 0, np.float64: 1}[dtype.type]]
+    name = _library(n_states, n_outputs, c_mask, damper_mask)[
+        {np.float32: 0, np.float64: 1}[dtype.type]]
     shape = (n_outputs + 3, coef.shape[1])
     call = jax.ffi.ffi_call(name, jax.ShapeDtypeStruct(shape, dtype), vmap_method="sequential")
     return call(roads, road_of, coef, sizes, threads=np.int64(threads()))
 
 
 @functools.lru_cache(maxsize=None)
-def _library(n_states: int, n_outputs: int, c_mask: int) -> tuple[str, str]:
+def _library(n_states: int, n_outputs: int, c_mask: int, damper_mask: int = 0
+             ) -> tuple[str, str]:
     """Build (or find) and register the library of one system shape; its two target names."""
-    defines = (f"-DQCM_N={n_states}", f"-DQCM_M={n_outputs}", f"-DQCM_CMASK={c_mask:#x}ULL")
+    defines = (f"-DQCM_N={n_states}", f"-DQCM_M={n_outputs}", f"-DQCM_CMASK={c_mask:#x}ULL",
+               f"-DQCM_DMASK={damper_mask:#x}ULL")
     if defines in _FAILED:
         raise NativeError(_FAILED[defines])
     try:
@@ -176,7 +183,7 @@ def _library(n_states: int, n_outputs: int, c_mask: int) -> tuple[str, str]:
         lib = ctypes.cdll.LoadLibrary(str(path))
     except OSError as err:
         raise NativeError(f"cannot load {path}: {err}") from None
-    tag = f"{n_states}_{n_outputs}_{c_mask:x}"
+    tag = f"{n_states}_{n_outputs}_{c_mask:x}_{damper_mask:x}"
     names = (f"qcm_recurrence_f32_{tag}", f"qcm_recurrence_f64_{tag}")
     for name, symbol in zip(names, (lib.QcmRecurrenceF32, lib.QcmRecurrenceF64)):
         jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(symbol), platform="cpu")

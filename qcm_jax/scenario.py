@@ -30,6 +30,8 @@ SCHEMA = {
         "sprung_mass": Field("float", 250.0, "sprung mass m_s, kg (Table 4)", gt=0),
         "unsprung_mass": Field("float", 40.0, "unsprung mass m_p, kg (Table 4)", gt=0),
         "tyre_stiffness": Field("float", 200000.0, "tyre stiffness k_p, N/m (Table 4)", gt=0),
+        "tyre_damping": Field("float", 0.0, "tyre damping c_p, N·s/m (the paper's tyre: 0)",
+                              minimum=0),
         "g": Field("float", 10.0, "gravity for the static load, m/s² (625 N = 25 % of m_s g)",
                    gt=0),
         "static_force": Field(
@@ -100,14 +102,15 @@ SCHEMA = {
                           gt=0, lt=1),
         "constrained": Field("bool", False, "require acc < 0.315 m/s² and F_dyn < 625 N"),
         "vary": Field("str_list", [], "design variables NAME=LO:HI (fn, xi, ks, bs, "
-                      "sprung_mass, unsprung_mass, tyre_stiffness); empty = fn and xi in "
-                      "[fn_min, fn_max] × [xi_min, xi_max]"),
+                      "sprung_mass, unsprung_mass, tyre_stiffness, tyre_damping); empty = fn "
+                      "and xi in [fn_min, fn_max] × [xi_min, xi_max]"),
         "objectives": Field("str_list", ["acc_rms", "fdyn_rms"], "2 or 3 metrics to minimize",
                             choices=METRIC_NAMES),
         "constraints": Field("str_list", [], "METRIC<=VALUE or METRIC>=VALUE (SI units), "
                              "e.g. travel_max<=0.08"),
         "load": Field("str_list", [], "load cases NAME=V1,V2,... (sprung_mass, unsprung_mass, "
-                      "tyre_stiffness, speed, road_k); their grid, the first values nominal"),
+                      "tyre_stiffness, tyre_damping, speed, road_k); their grid, the first values "
+                      "nominal"),
         "polish": Field("bool", True, "gradient polish of the Pareto set (kept if it dominates)"),
         "checkpoint_every": Field("int", 10, "generations between checkpoints", minimum=1),
         "grid_fn": Field("int", 300, "f_ns points of the reference grid sweep (0 = none)",
@@ -163,6 +166,7 @@ def build_scenario(settings: dict, *, speed: float | None = None, road_k: float 
         sprung_mass=v["sprung_mass"],
         unsprung_mass=v["unsprung_mass"],
         tyre_stiffness=v["tyre_stiffness"],
+        tyre_damping=v["tyre_damping"],
         g=v["g"],
         static_force=v["static_force"] or None,
     )

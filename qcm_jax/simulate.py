@@ -23,6 +23,16 @@ The FOH recurrence x_{k+1} = A_d x_k + B_0 u_k + B_1 u_{k+1} (see :mod:`qcm_jax.
 is run in the shifted state ξ_k = x_k − B_1 u_k, for which ξ_{k+1} = A_d ξ_k + (A_d B_1 + B_0) u_k
 and y_k = C ξ_k + (C B_1 + D) u_k: one input sample per step, the same arithmetic.
 
+A tyre damper c_p makes the road's velocity an input (the tyre sees h + τ ḣ, τ = c_p/k_p; see
+:mod:`qcm_jax.vehicle`). The road is piecewise linear (FOH), so ḣ is (u_{k+1} − u_k)/dt on each
+interval and the recurrence stays exact: B_0 and B_1 absorb ∓(τ/dt) Γ_1, Γ_1 = B_0 + B_1 the ZOH
+input matrix. The output F_dyn jumps at every sample with ḣ; F_dyn_k is the mean of its left and
+right limits, i.e. ḣ_k = (u_{k+1} − u_{k−1}) / 2dt, the central difference (second order in dt,
+as the rest of the sampled statistics; a one-sided limit would lag ż_p by dt/2 and put ~1 % on
+F_dyn's RMS at dt = 1 ms). Ends: before t = 0 the road does not move (u_{−1} = u_0); after the
+last measured sample it keeps its last slope (u_{k+1} = 2u_k − u_{k−1}). F_dyn_k thus gains
+c_p/(2dt)·(u_{k+1} − u_{k−1}); with c_p = 0 that is an exact zero and the native kernel skips it.
+
 On a CPU the same recurrence normally runs as the compiled custom call of :mod:`qcm_jax.native`
 (``_native_packed``: state in registers, a thread per core, ~6× faster), which performs
 these operations in this order and so gives bit-identical results; the scan below
@@ -155,6 +165,11 @@ def validate_scenario(scenario: Scenario, k_s=None) -> None:
                                if scenario.transient == "discard" else 0.0)
     if scenario.hold not in HOLDS:
         raise ValueError(f"hold = {scenario.hold!r}: expected one of {', '.join(HOLDS)}")
+    if scenario.hold == "zoh" and np.any(np.asarray(scenario.vehicle.tyre_damping) != 0):
+        raise ValueError(
+            f"tyre_damping = {float(np.max(scenario.vehicle.tyre_damping)):g} N·s/m with "
+            "hold = 'zoh': a road held constant between samples has no velocity for the tyre "
+            "damper; use hold = 'foh' or tyre_damping = 0")
     if scenario.transient not in TRANSIENTS:
         raise ValueError(f"transient = {scenario.transient!r}: expected "
                          f"{' or '.join(TRANSIENTS)}")
@@ -184,12 +199,31 @@ class _Coefficients(NamedTuple):
     b1: list  # b1[i]: B_1 (to start from x_0 = 0: ξ_0 = −B_1 u_0)
     c: list  # c[m][j]: C, None where structurally zero
     du: list  # du[m]: C B_1 + D
+    dv: jax.Array  # F_dyn's coefficient of u_{k+1} − u_{k−1}: c_p/(2 dt)
+
+
+_FDYN = 1  # F_dyn's row among the outputs [z̈_s, F_dyn, travel]
 
 
 def _c_structure(comfort: str) -> np.ndarray:
-    """Where C is nonzero: it does not depend on the values, so read it from a probe."""
-    _, _, c_probe, _ = plant(Vehicle(), np.ones(1), np.ones(1), comfort, xp=np)
+    """Where C is nonzero: it does not depend on the values, so read it from a probe (with a
+    tyre damper: its −c_p ż_p term is structure even where c_p happens to be 0)."""
+    _, _, c_probe, _ = plant(Vehicle(tyre_damping=1.0), np.ones(1), np.ones(1), comfort, xp=np)
     return c_probe[0] != 0
+
+
+def _c_masks(comfort: str) -> tuple[int, int]:
+    """``(c_mask, damper_mask)``: bit m·n + j set where C[m, j] is structurally nonzero, and
+    where it is nonzero only because of the tyre damper (skipped by the native kernel for a
+    vector of undamped lanes, whose term is an exact zero)."""
+    with_damper = _c_structure(comfort).ravel()
+    _, _, c_bare, _ = plant(Vehicle(), np.ones(1), np.ones(1), comfort, xp=np)
+    damper_only = with_damper & ~(c_bare[0] != 0).ravel()
+
+    def bits(flags):
+        return sum(1 << i for i, nz in enumerate(flags) if nz)
+
+    return bits(with_damper), bits(damper_only)
 
 
 def _coefficients(vehicle: Vehicle, k_s, b_s, dt, *, hold: str, comfort: str,
@@ -201,11 +235,21 @@ def _coefficients(vehicle: Vehicle, k_s, b_s, dt, *, hold: str, comfort: str,
     """
     A, B, C, D = plant(vehicle, k_s, b_s, comfort)
     A = A.astype(dtype)
-    disc = discretize(A, B.astype(dtype), jnp.asarray(dt, dtype), hold)
-    g = (disc.a @ disc.b1 + disc.b0)[..., 0]
-    b1 = disc.b1[..., 0]
+    dt = jnp.asarray(dt, dtype)
+    disc = discretize(A, B.astype(dtype), dt, hold)
+    # The tyre damper's road velocity (module docstring): r = τ/dt, Γ_1 = B_0 + B_1.
+    r = (jnp.asarray(vehicle.tyre_damping, dtype) / jnp.asarray(vehicle.tyre_stiffness, dtype)
+         / dt)[:, None, None]
+    gamma1 = disc.b0 + disc.b1
+    b0, b1 = disc.b0 - r * gamma1, disc.b1 + r * gamma1
+    if hold == "zoh":  # a held road has no velocity between samples: no tyre damper
+        b0 = jnp.where(r == 0, disc.b0, jnp.nan)
+        b1 = disc.b1
+    g = (disc.a @ b1 + b0)[..., 0]
     C = C.astype(dtype)
-    du = (C @ disc.b1)[..., 0] + D[..., 0].astype(dtype)
+    D = D.astype(dtype)
+    du = (C @ b1)[..., 0] + D[..., 0]
+    b1 = b1[..., 0]
     nonzero = _c_structure(comfort)
     n = A.shape[-1]
     return _Coefficients(
@@ -214,16 +258,20 @@ def _coefficients(vehicle: Vehicle, k_s, b_s, dt, *, hold: str, comfort: str,
         b1=[b1[:, i] for i in range(n)],
         c=[[C[:, m, j] if nonzero[m, j] else None for j in range(n)] for m in range(C.shape[1])],
         du=[du[:, m] for m in range(C.shape[1])],
+        dv=0.5 * r[:, 0, 0] * D[:, _FDYN, 0],
     )
 
 
-def _outputs(coef: _Coefficients, xi, u):
+def _outputs(coef: _Coefficients, xi, u, u_prev, u_next):
+    """The outputs [z̈_s, F_dyn, travel] at sample k from ξ_k and u_{k−1}, u_k, u_{k+1}."""
     ys = []
-    for c_row, du in zip(coef.c, coef.du):
+    for m, (c_row, du) in enumerate(zip(coef.c, coef.du)):
         y = du * u
         for c, x in zip(c_row, xi):
             if c is not None:
                 y = y + c * x
+        if m == _FDYN:  # last: for an undamped tyre an exact zero after the same arithmetic
+            y = y + coef.dv * (u_next - u_prev)
         ys.append(y)
     return ys
 
@@ -245,7 +293,8 @@ def _lanes_vehicle(vehicle: Vehicle, shape, dtype) -> Vehicle:
         return jnp.broadcast_to(jnp.asarray(x, dtype), shape)
 
     return Vehicle(full(vehicle.sprung_mass), full(vehicle.unsprung_mass),
-                   full(vehicle.tyre_stiffness), full(vehicle.g), full(vehicle.static_load))
+                   full(vehicle.tyre_stiffness), full(vehicle.g), full(vehicle.static_load),
+                   full(vehicle.tyre_damping))
 
 
 def lane_metrics(vehicle: Vehicle, k_s, b_s, road_of, roads, sizes, dt, *, hold: str = "foh",
@@ -286,7 +335,8 @@ def lane_coefficients(vehicle: Vehicle, k_s, b_s, dt, *, hold: str = "foh",
 
     Returns:
         ``(K, n_pad)``: the rows of :func:`_pack` (A_d, A_d B_1 + B_0, B_1, C, C B_1 + D,
-        F_stat) for the lanes padded (with copies of the last) to whole SIMD vectors.
+        F_dyn's coefficient of u_{k+1} − u_{k−1}, F_stat) for the lanes padded (copies of the
+        last) to whole SIMD vectors.
     """
     dtype = np.dtype(dtype)
     k_s = jnp.asarray(k_s, dtype)
@@ -319,11 +369,12 @@ def lane_statistics(pack, roads, road_of, sizes, *, comfort: str = "unweighted",
     dtype = np.dtype(dtype)
     nonzero = _c_structure(comfort)
     n_states, n_outputs = nonzero.shape[1], nonzero.shape[0]
-    mask = sum(1 << i for i, nz in enumerate(nonzero.ravel()) if nz)
+    mask, damper_mask = _c_masks(comfort)
     roads = jnp.asarray(roads).astype(dtype)
     sizes = lax.optimization_barrier(jnp.asarray(sizes, jnp.int32))  # a count, never a constant
     if native.resolve(kernel) == "native":
-        stats = _native_packed(pack, roads, road_of, sizes, (n_states, n_outputs, mask))
+        stats = _native_packed(pack, roads, road_of, sizes,
+                               (n_states, n_outputs, mask, damper_mask))
         sums, (fmax, lift, tmax) = tuple(stats[:n_outputs]), stats[n_outputs:]
     else:
         coef, f_static = _unpack(pack, n_states, n_outputs, mask)
@@ -440,21 +491,35 @@ def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unrol
     threshold = -f_static
 
     def step(carry, inp):
-        xi, sums, fmax, lift, tmax = carry
-        u, t = inp
+        xi, u_prev, sums, fmax, lift, tmax = carry
+        u, u_next, t = inp
         on = (t >= n_settle) & (t < n_valid)
-        acc, fdyn, travel = _outputs(coef, xi, u)
+        u_next = _next_sample(u_prev, u, u_next, t + 1 < n_valid)
+        acc, fdyn, travel = _outputs(coef, xi, u, u_prev, u_next)
         sums = tuple(jnp.where(on, s + y * y, s) for s, y in zip(sums, (acc, fdyn, travel)))
         fmax = jnp.where(on, jnp.maximum(fmax, jnp.abs(fdyn)), fmax)
         lift = jnp.where(on, lift + (fdyn < threshold).astype(dtype), lift)
         tmax = jnp.where(on, jnp.maximum(tmax, jnp.abs(travel)), tmax)
-        return (_advance(coef, xi, u), sums, fmax, lift, tmax), None
+        return (_advance(coef, xi, u), u, sums, fmax, lift, tmax), None
 
     zeros = jnp.zeros(road_of.shape, dtype)
-    init = (xi0, (zeros, zeros, zeros), zeros, zeros, zeros)
+    init = (xi0, u_t[0], (zeros, zeros, zeros), zeros, zeros, zeros)
     steps = jnp.arange(u_t.shape[0], dtype=jnp.int32)
-    (_, sums, fmax, lift, tmax), _ = lax.scan(step, init, (u_t, steps), unroll=unroll)
+    (_, _, sums, fmax, lift, tmax), _ = lax.scan(step, init, (u_t, _ahead(u_t), steps),
+                                                 unroll=unroll)
     return sums, fmax, lift, tmax
+
+
+def _ahead(u_t):
+    """``u_t (T, ...)`` one sample ahead (the last row repeated: :func:`_next_sample` replaces
+    it)."""
+    return jnp.concatenate([u_t[1:], u_t[-1:]], axis=0)
+
+
+def _next_sample(u_prev, u, u_next, inside):
+    """u_{k+1} where it is a measured sample, else the road's last slope: 2u_k − u_{k−1}
+    (written (u + u) − u_prev, as the native kernel does)."""
+    return jnp.where(inside, u_next, (u + u) - u_prev)
 
 
 def _pack(coef: _Coefficients, f_static):
@@ -463,7 +528,7 @@ def _pack(coef: _Coefficients, f_static):
     c_rows = [c if c is not None else zero for row in coef.c for c in row]
     mask = sum(1 << i for i, c in enumerate(c for row in coef.c for c in row) if c is not None)
     rows = [a for row in coef.a for a in row] + list(coef.g) + list(coef.b1) + c_rows
-    return jnp.stack(rows + list(coef.du) + [f_static]), mask
+    return jnp.stack(rows + list(coef.du) + [coef.dv, f_static]), mask
 
 
 def _unpack(pack, n: int, m: int, mask: int):
@@ -471,17 +536,18 @@ def _unpack(pack, n: int, m: int, mask: int):
     rows = list(pack)
     a, rows = rows[: n * n], rows[n * n :]
     g, b1, rows = rows[:n], rows[n : 2 * n], rows[2 * n :]
-    c, du, f_static = rows[: m * n], rows[m * n : m * n + m], rows[m * n + m]
+    c, du, dv, f_static = rows[: m * n], rows[m * n : m * n + m], rows[m * n + m], rows[-1]
     c = [ci if mask >> i & 1 else None for i, ci in enumerate(c)]
     coef = _Coefficients(a=[a[i * n : (i + 1) * n] for i in range(n)], g=g, b1=b1,
-                         c=[c[j * n : (j + 1) * n] for j in range(m)], du=du)
+                         c=[c[j * n : (j + 1) * n] for j in range(m)], du=du, dv=dv)
     return coef, f_static
 
 
 @partial(jax.custom_jvp, nondiff_argnums=(4,))
 def _native_packed(pack, roads, road_of, sizes, static):
-    n, m, mask = static
-    return native.recurrence(pack, roads, road_of, sizes, n_states=n, n_outputs=m, c_mask=mask)
+    n, m, mask, damper_mask = static
+    return native.recurrence(pack, roads, road_of, sizes, n_states=n, n_outputs=m, c_mask=mask,
+                             damper_mask=damper_mask)
 
 
 @_native_packed.defjvp
@@ -489,7 +555,7 @@ def _native_packed_jvp(static, primals, tangents):
     """Values and derivatives of the same arithmetic, through the ``lax.scan`` kernel (its
     values equal the native kernel's bit for bit, so they are not computed a second time).
     The integer inputs (road rows, step counts) have no derivative."""
-    n, m, mask = static
+    n, m, mask, _ = static
     pack, roads, road_of, sizes = primals
 
     def scan(pack, roads):
@@ -831,10 +897,14 @@ def _trajectory_batch(vehicle, k_s, b_s, roads, dt, *, hold, comfort, dtype):
     coef = jax.tree.map(lambda x: jnp.broadcast_to(x, shape), coef)
     xi0 = [-b * u_t[0] for b in coef.b1]
 
-    def step(xi, u):
-        return _advance(coef, xi, u), jnp.stack(_outputs(coef, xi, u), -1)
+    def step(carry, inp):
+        xi, u_prev = carry
+        u, u_next, t = inp
+        u_next = _next_sample(u_prev, u, u_next, t + 1 < u_t.shape[0])
+        return (_advance(coef, xi, u), u), jnp.stack(_outputs(coef, xi, u, u_prev, u_next), -1)
 
-    _, ys = lax.scan(step, xi0, u_t)
+    steps = jnp.arange(u_t.shape[0], dtype=jnp.int32)
+    _, ys = lax.scan(step, (xi0, u_t[0]), (u_t, _ahead(u_t), steps))
     return ys  # (T, R, D, n_outputs)
 
 

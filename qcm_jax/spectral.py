@@ -140,7 +140,7 @@ def _vehicle_data(vehicle: Vehicle, dtype) -> Vehicle:
     """The vehicle as arrays of ``dtype`` (F_stat resolved): one program for every vehicle."""
     return Vehicle(*(np.asarray(x, dtype) for x in (
         vehicle.sprung_mass, vehicle.unsprung_mass, vehicle.tyre_stiffness, vehicle.g,
-        vehicle.static_load)))
+        vehicle.static_load, vehicle.tyre_damping)))
 
 
 def _pad(x, size):

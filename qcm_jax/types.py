@@ -61,6 +61,8 @@ class Vehicle(NamedTuple):
             25 % of m_s·g with g = 10 m/s².
         static_force: F_stat, N, the static wheel load used by the safety margin (eq. 3) and the
             lift-off test. ``None`` means the paper's choice m_s·g (the sprung weight only).
+        tyre_damping: c_p, N·s/m, a damper in parallel with the tyre spring (the paper has
+            none: 0). The tyre force is then k_p (h − z_p) + c_p (ḣ − ż_p).
     """
 
     sprung_mass: float = 250.0
@@ -68,6 +70,7 @@ class Vehicle(NamedTuple):
     tyre_stiffness: float = 200_000.0
     g: float = 10.0
     static_force: float | None = None
+    tyre_damping: float = 0.0
 
     @property
     def static_load(self):

@@ -8,7 +8,10 @@ be batched, vmapped and differentiated.
 State vector (eq. 11):   x = [z_p, ż_p, z_s, ż_s]           (m, m/s, m, m/s)
 Input:                   u = h, the road height under the tyre (m)
 Outputs (eq. 13 + one):  y = [z̈_s, F_dyn, z_s − z_p]         (m/s², N, m)
-with F_dyn = k_p (h − z_p) the dynamic tyre force (positive = more load on the road).
+with F_dyn = k_p (h − z_p) + c_p (ḣ − ż_p) the dynamic tyre force (positive = more load on the
+road). The paper's tyre is a spring alone (c_p = 0). With a tyre damper c_p the road's velocity ḣ
+is an input too, and it enters exactly where h does, scaled by the tyre's time constant
+τ = c_p / k_p: ẋ = A x + B (h + τ ḣ), y = C x + D (h + τ ḣ) (see :func:`tyre_time_constant`).
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ __all__ = [
     "stiffness_damping",
     "frequency_ratio",
     "state_space",
+    "tyre_time_constant",
     "transfer_functions",
     "power_gains",
     "mode_frequencies_hz",
@@ -78,11 +82,14 @@ def state_space(vehicle: Vehicle, suspension_stiffness, suspension_damping, *, x
 
     Returns:
         ``A (..., 4, 4)``, ``B (..., 4, 1)``, ``C (..., 3, 4)``, ``D (..., 3, 1)`` with
-        ẋ = A x + B h and y = C x + D h, y = [z̈_s, F_dyn, z_s − z_p].
+        ẋ = A x + B (h + τ ḣ) and y = C x + D (h + τ ḣ), y = [z̈_s, F_dyn, z_s − z_p] and
+        τ = c_p / k_p (:func:`tyre_time_constant`; 0 for the paper's undamped tyre, where this is
+        ẋ = A x + B h exactly as eq. 12). The tyre damper's −c_p ż_p is in A and C.
     """
     k_s = xp.asarray(suspension_stiffness)
     b_s = xp.asarray(suspension_damping, dtype=k_s.dtype)
     m_s, m_p, k_p = vehicle.sprung_mass, vehicle.unsprung_mass, vehicle.tyre_stiffness
+    c_p = vehicle.tyre_damping
     zero = xp.zeros_like(k_s)
     one = xp.ones_like(k_s)
     # Row by row exactly as eq. 12; the last row is also C's first row (eq. 13).
@@ -90,7 +97,7 @@ def state_space(vehicle: Vehicle, suspension_stiffness, suspension_damping, *, x
     A = xp.stack(
         [
             xp.stack([zero, one, zero, zero], -1),
-            xp.stack([-(k_p + k_s) / m_p, -b_s / m_p, k_s / m_p, b_s / m_p], -1),
+            xp.stack([-(k_p + k_s) / m_p, -(b_s + c_p) / m_p, k_s / m_p, b_s / m_p], -1),
             xp.stack([zero, zero, zero, one], -1),
             xp.stack(acc_row, -1),
         ],
@@ -100,7 +107,7 @@ def state_space(vehicle: Vehicle, suspension_stiffness, suspension_damping, *, x
     C = xp.stack(
         [
             xp.stack(acc_row, -1),
-            xp.stack([zero - k_p, zero, zero, zero], -1),
+            xp.stack([zero - k_p, zero - c_p, zero, zero], -1),
             xp.stack([-one, zero, one, zero], -1),
         ],
         -2,
@@ -109,18 +116,28 @@ def state_space(vehicle: Vehicle, suspension_stiffness, suspension_damping, *, x
     return A, B, C, D
 
 
+def tyre_time_constant(vehicle: Vehicle):
+    """τ = c_p / k_p in s: the road velocity's weight in the tyre's input h + τ ḣ.
+
+    The tyre force k_p (h − z_p) + c_p (ḣ − ż_p) = k_p ((h + τ ḣ) − z_p) − c_p ż_p, so ḣ enters
+    the state space through τ B and τ D (:func:`state_space`).
+    """
+    return vehicle.tyre_damping / vehicle.tyre_stiffness
+
+
 def transfer_functions(vehicle: Vehicle, suspension_stiffness, suspension_damping, s):
     """Closed-form transfer functions from road height h to the three outputs.
 
-    Eliminating z_s from eqs. 8–9 in the Laplace domain gives the common denominator
-    Δ(s) = (m_p s² + k_p)(m_s s² + b_s s + k_s) + m_s s² (b_s s + k_s), and
+    Eliminating z_s from eqs. 8–9 in the Laplace domain, with the tyre's impedance
+    K_t(s) = k_p + c_p s (k_p for the paper's tyre), gives the common denominator
+    Δ(s) = (m_p s² + K_t)(m_s s² + b_s s + k_s) + m_s s² (b_s s + k_s), and
 
-        z̈_s / h  = k_p s² (b_s s + k_s) / Δ
-        F_dyn / h = k_p s² [m_p (m_s s² + b_s s + k_s) + m_s (b_s s + k_s)] / Δ
-        (z_s − z_p) / h = −k_p m_s s² / Δ
+        z̈_s / h  = K_t s² (b_s s + k_s) / Δ
+        F_dyn / h = K_t s² [m_p (m_s s² + b_s s + k_s) + m_s (b_s s + k_s)] / Δ
+        (z_s − z_p) / h = −K_t m_s s² / Δ
 
-    These equal C (sI − A)⁻¹ B + D of :func:`state_space` (tested); the closed form is the fast
-    path of the spectral method.
+    These equal [C (sI − A)⁻¹ B + D](1 + τ s) of :func:`state_space` (tested); the closed form
+    is the fast path of the spectral method.
 
     Args:
         suspension_stiffness, suspension_damping: k_s (N/m), b_s (N·s/m), broadcastable with s.
@@ -129,28 +146,33 @@ def transfer_functions(vehicle: Vehicle, suspension_stiffness, suspension_dampin
     Returns:
         ``(H_acc, H_fdyn, H_travel)`` complex arrays in (m/s²)/m, N/m and m/m.
     """
-    m_s, m_p, k_p = vehicle.sprung_mass, vehicle.unsprung_mass, vehicle.tyre_stiffness
+    m_s, m_p = vehicle.sprung_mass, vehicle.unsprung_mass
     k_s, b_s = suspension_stiffness, suspension_damping
+    tyre = vehicle.tyre_stiffness + vehicle.tyre_damping * s  # K_t(s)
     s2 = s * s
     spring_damper = b_s * s + k_s
     sprung = m_s * s2 + spring_damper
-    delta = (m_p * s2 + k_p) * sprung + m_s * s2 * spring_damper
-    h_acc = k_p * s2 * spring_damper / delta
-    h_fdyn = k_p * s2 * (m_p * sprung + m_s * spring_damper) / delta
-    h_travel = -k_p * m_s * s2 / delta
+    delta = (m_p * s2 + tyre) * sprung + m_s * s2 * spring_damper
+    h_acc = tyre * s2 * spring_damper / delta
+    h_fdyn = tyre * s2 * (m_p * sprung + m_s * spring_damper) / delta
+    h_travel = -tyre * m_s * s2 / delta
     return h_acc, h_fdyn, h_travel
 
 
 def power_gains(vehicle: Vehicle, suspension_stiffness, suspension_damping, omega):
     """|H(jω)|² of :func:`transfer_functions` in real arithmetic (the spectral method's need).
 
-    With s = jω the denominator is Δ = [(k_p − m_p ω²)(k_s − m_s ω²) − m_s ω² k_s]
-    + j ω b_s (k_p − m_p ω² − m_s ω²), so every |H|² is a ratio of sums of squares:
+    With s = jω, T = k_p − m_p ω², t = c_p ω, S = k_s − m_s ω² and σ = b_s ω the denominator is
+    Δ = [T S − m_s ω² k_s − t σ] + j [σ (T − m_s ω²) + t S], and |K_t|² = k_p² + t², so every
+    |H|² is a ratio of sums of squares:
 
-        |z̈_s/h|²  = k_p² ω⁴ (k_s² + b_s² ω²) / |Δ|²
-        |F_dyn/h|² = k_p² ω⁴ {[m_p (k_s − m_s ω²) + m_s k_s]² + (m_p + m_s)² b_s² ω²} / |Δ|²
-        |travel/h|² = k_p² m_s² ω⁴ / |Δ|²
+        |z̈_s/h|²  = |K_t|² ω⁴ (k_s² + σ²) / |Δ|²
+        |F_dyn/h|² = |K_t|² ω⁴ {[m_p S + m_s k_s]² + (m_p + m_s)² σ²} / |Δ|²
+        |travel/h|² = |K_t|² m_s² ω⁴ / |Δ|²
 
+    The tyre damper's terms are added last, Im² expanded as a² + t S (2a + t S) with
+    a = σ (T − m_s ω²), so that with c_p = 0 every operation is the undamped formula's and the
+    values are its, bit for bit.
     No complex division: ~5× cheaper than squaring the complex responses (tested equal).
 
     Args:
@@ -162,12 +184,16 @@ def power_gains(vehicle: Vehicle, suspension_stiffness, suspension_damping, omeg
     """
     m_s, m_p, k_p = vehicle.sprung_mass, vehicle.unsprung_mass, vehicle.tyre_stiffness
     k_s, b_s = suspension_stiffness, suspension_damping
+    t = vehicle.tyre_damping * omega  # Im K_t(jω)
     w2 = omega * omega
     tyre = k_p - m_p * w2
     damping2 = b_s * b_s * w2  # |b_s jω|²
-    re = tyre * (k_s - m_s * w2) - m_s * w2 * k_s
-    im2 = damping2 * (tyre - m_s * w2) ** 2
-    scale = (k_p * w2) ** 2 / (re * re + im2)
+    spring = k_s - m_s * w2  # S
+    re = tyre * spring - m_s * w2 * k_s - t * (b_s * omega)
+    a = b_s * omega * (tyre - m_s * w2)  # Im Δ without the tyre damper
+    # |Δ|² with the damper's share of Im² added last (an exact zero for c_p = 0).
+    delta2 = (re * re + damping2 * (tyre - m_s * w2) ** 2) + t * spring * (2.0 * a + t * spring)
+    scale = ((k_p * w2) ** 2 + (t * w2) ** 2) / delta2
     g_acc = scale * (k_s * k_s + damping2)
     g_fdyn = scale * ((m_p * (k_s - m_s * w2) + m_s * k_s) ** 2 + (m_p + m_s) ** 2 * damping2)
     g_travel = scale * (m_s * m_s)
@@ -206,6 +232,11 @@ def validate_vehicle(vehicle: Vehicle) -> None:
     _check_positive("unsprung_mass", vehicle.unsprung_mass)
     _check_positive("tyre_stiffness", vehicle.tyre_stiffness)
     _check_positive("g", vehicle.g)
+    c_p = np.asarray(vehicle.tyre_damping, dtype=np.float64)
+    bad = ~np.isfinite(c_p) | (c_p < 0)
+    if bad.any():
+        raise ValueError(f"tyre_damping = {c_p[bad].flat[0]:g} N·s/m: must be a finite number ≥ 0 "
+                         "(0: the paper's tyre, a spring alone)")
     if vehicle.static_force is not None:
         _check_positive("static_force", vehicle.static_force)
 

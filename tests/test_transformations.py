@@ -55,8 +55,10 @@ def _check_against_central_differences(params, grad, method):
             np.testing.assert_allclose(got, fd, rtol=2e-5, err_msg=f"{name}{list(i)}")
 
 
-TIME_PARAMS = {"sprung_mass": 250.0, "tyre_stiffness": 2e5, "k": 2.0, "k_s": K_S}
-SPECTRAL_PARAMS = {"unsprung_mass": 40.0, "sprung_mass": 250.0, "k_s": K_S}
+TIME_PARAMS = {"sprung_mass": 250.0, "tyre_stiffness": 2e5, "tyre_damping": 300.0, "k": 2.0,
+               "k_s": K_S}
+SPECTRAL_PARAMS = {"unsprung_mass": 40.0, "sprung_mass": 250.0, "tyre_damping": 300.0,
+                   "k_s": K_S}
 
 
 def _jvp_equals_grad_along(params, grad, method) -> None:

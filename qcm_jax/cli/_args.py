@@ -40,6 +40,7 @@ _SCENARIO_FLAGS = [
     ("--sprung-mass", "vehicle", "sprung_mass", "scalar", ""),
     ("--unsprung-mass", "vehicle", "unsprung_mass", "scalar", ""),
     ("--tyre-stiffness", "vehicle", "tyre_stiffness", "scalar", ""),
+    ("--tyre-damping", "vehicle", "tyre_damping", "scalar", ""),
     ("--g", "vehicle", "g", "scalar", ""),
     ("--static-force", "vehicle", "static_force", "scalar", ""),
     ("--length", "road", "length", "scalar", ""),

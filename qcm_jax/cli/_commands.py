@@ -410,6 +410,7 @@ def _cmd_optimize(args) -> int:
     from qcm_jax import files, serialize, study
     from qcm_jax.metadata import run_meta
     from qcm_jax.simulate import kernel_name
+    from qcm_jax.design import VEHICLE_VARIABLES
     from qcm_jax.optimize import METRICS
     from qcm_jax.progress import Progress
 
@@ -468,7 +469,7 @@ def _cmd_optimize(args) -> int:
 
         pareto = summary["pareto"]
         shown = ["f_ns", "xi", "k_s", "b_s"] + [c for c in pareto if c in (
-            "sprung_mass", "unsprung_mass", "tyre_stiffness")] + [
+            VEHICLE_VARIABLES)] + [
             c for c in pareto if c in METRICS] + ["safety_margin", "comfort"]
         print(format_table(pareto, shown, max_rows=30,
                            more="all in pareto.csv" if out_dir else "use --out"))

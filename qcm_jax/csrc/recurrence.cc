@@ -5,6 +5,9 @@
 //
 //     ξ_0 = −B_1 u_0,   y_k = C ξ_k + (C B_1 + D) u_k,   ξ_{k+1} = A_d ξ_k + (A_d B_1 + B_0) u_k,
 //
+// where a tyre damper adds d_v (u_{k+1} − u_{k−1}) to F_dyn (d_v = c_p/2dt; u_{−1} = u_0, and
+// after the last measured sample u_{k+1} = 2u_k − u_{k−1}: see simulate.py),
+//
 // and, over the measured samples n_settle ≤ k < n_valid, the running statistics Σ y_m² (every
 // output), max |F_dyn|, the number of samples with F_dyn < −F_stat and max |travel|. What differs is where
 // the state lives: XLA:CPU compiles the scan body into one loop per carried array, so every
@@ -21,6 +24,9 @@
 //   QCM_M      number of outputs (3: z̈_s, F_dyn, travel); output 1 is F_dyn
 //   QCM_CMASK  bit m*N + j set where C[m][j] is structurally nonzero (zeros are skipped, as the
 //              lax.scan kernel skips them)
+//   QCM_DMASK  the bits of QCM_CMASK that only a tyre damper makes nonzero. A vector whose lanes
+//              all have zero damper coefficients (the paper's tyre) skips those terms and d_v:
+//              the scan adds them as exact zeros, so both paths give the same numbers.
 //
 // Determinism: every lane of every vector runs the same instructions, a partial last vector is
 // run on a padded copy, the split over threads only decides who runs a block, and every worker
@@ -30,7 +36,7 @@
 //
 // Inputs:  roads (n_roads, T); road_of (S,) int32 row of each simulation's road;
 //          coef (K, S) with rows, in order, A_d (N×N, row-major), g = A_d B_1 + B_0 (N),
-//          B_1 (N), C (M×N, row-major), C B_1 + D (M), F_stat (1);
+//          B_1 (N), C (M×N, row-major), C B_1 + D (M), d_v (1), F_stat (1);
 //          sizes (2,) int32: n_settle (samples advanced, not measured), n_valid (samples used).
 // Output:  stats (M + 3, S): Σ y_0², …, Σ y_{M−1}², max |F_dyn|, lift-off count, max |travel|.
 // Attribute: threads.
@@ -47,8 +53,8 @@
 
 namespace ffi = xla::ffi;
 
-#if !defined(QCM_N) || !defined(QCM_M) || !defined(QCM_CMASK)
-#error "build with -DQCM_N=… -DQCM_M=… -DQCM_CMASK=… (see qcm_jax/native.py)"
+#if !defined(QCM_N) || !defined(QCM_M) || !defined(QCM_CMASK) || !defined(QCM_DMASK)
+#error "build with -DQCM_N=… -DQCM_M=… -DQCM_CMASK=… -DQCM_DMASK=… (see qcm_jax/native.py)"
 #endif
 
 namespace {
@@ -56,14 +62,19 @@ namespace {
 constexpr int N = QCM_N;
 constexpr int M = QCM_M;
 constexpr unsigned long long CMASK = QCM_CMASK;
+constexpr unsigned long long DMASK = QCM_DMASK;
 constexpr int kFdyn = 1, kTravel = 2;
 constexpr int kStats = M + 3;
 // Row offsets in coef.
 constexpr int kA = 0, kG = N * N, kB1 = kG + N, kC = kB1 + N, kDu = kC + M * N;
-constexpr int kFstat = kDu + M;
+constexpr int kDv = kDu + M, kFstat = kDv + 1;
 constexpr int K = kFstat + 1;
 
-constexpr bool nonzero(int m, int j) { return (CMASK >> (m * N + j)) & 1ULL; }
+// C[m][j] is computed: structurally nonzero, and for an undamped vector not a damper term.
+template <bool kDamped>
+constexpr bool nonzero(int m, int j) {
+  return ((CMASK >> (m * N + j)) & 1ULL) && (kDamped || !((DMASK >> (m * N + j)) & 1ULL));
+}
 
 template <typename T>
 struct Simd {
@@ -81,28 +92,20 @@ struct Simd {
 // arithmetic, so a simulation's result does not depend on which path its block took.
 constexpr int64_t kTile = 64;
 
-template <typename T>
-void run_block(const T* roads, int64_t n_t, const int32_t* road_of, const T* coef,
-               int64_t n_sims, int64_t s0, int64_t n_settle, int64_t n_valid, T* out) {
+template <typename T, bool kDamped>
+void run_lanes(const typename Simd<T>::V* c, const T* const* u, bool uniform, int64_t n_sims,
+               int64_t s0, int64_t n_settle, int64_t n_valid, T* out) {
   using V = typename Simd<T>::V;
   using IV = typename Simd<T>::IV;
   constexpr int W = Simd<T>::W;
-
-  V c[K];
-  const T* u[W];
-  bool uniform = true;
-  for (int l = 0; l < W; ++l) {
-    const int64_t s = std::min<int64_t>(s0 + l, n_sims - 1);
-    for (int k = 0; k < K; ++k) c[k][l] = coef[k * n_sims + s];
-    u[l] = roads + static_cast<int64_t>(road_of[s]) * n_t;
-    uniform = uniform && u[l] == u[0];
-  }
   const V threshold = -c[kFstat];
 
   V x[N];
   V u0;
   for (int l = 0; l < W; ++l) u0[l] = u[l][0];
   for (int i = 0; i < N; ++i) x[i] = -c[kB1 + i] * u0;
+  V uprev = u0;  // u_{k−1}, for the tyre damper (u_{−1} = u_0)
+  V unext = u0;  // u_{k+1}
 
   V sums[M] = {};
   V fmax = {};
@@ -127,7 +130,8 @@ void run_block(const T* roads, int64_t n_t, const int32_t* road_of, const T* coe
       V y = c[kDu + m] * ut;
 #pragma GCC unroll 16
       for (int j = 0; j < N; ++j)
-        if (nonzero(m, j)) y = y + c[kC + m * N + j] * x[j];
+        if (nonzero<kDamped>(m, j)) y = y + c[kC + m * N + j] * x[j];
+      if (kDamped && m == kFdyn) y = y + c[kDv] * (unext - uprev);  // last, as in the scan
       sums[m] = sums[m] + y * y;
       if (m == kFdyn) {
         V a = y < 0 ? -y : y;
@@ -141,21 +145,36 @@ void run_block(const T* roads, int64_t n_t, const int32_t* road_of, const T* coe
     }
     advance(ut);
   };
-  auto step = [&](int64_t t, V ut) {
-    if (t < n_settle) advance(ut); else measure(ut);
+  // u_{k+1}: the next sample, or after the last measured one the road's last slope.
+  auto ahead = [&](int64_t t, V ut, V next) { return t + 1 < n_valid ? next : (ut + ut) - uprev; };
+  auto step = [&](int64_t t, V ut, V next) {
+    if (t < n_settle) {
+      advance(ut);
+    } else {
+      if (kDamped) unext = ahead(t, ut, next);
+      measure(ut);
+    }
+    if (kDamped) uprev = ut;
   };
 
   if (uniform) {
     const T* r = u[0];
     for (int64_t t = 0; t < n_settle; ++t) advance(V{} + r[t]);
-    for (int64_t t = n_settle; t < n_valid; ++t) measure(V{} + r[t]);
+    for (int64_t t = n_settle; t < n_valid; ++t) {
+      if (kDamped) {
+        uprev = V{} + r[t > 0 ? t - 1 : 0];
+        unext = ahead(t, V{} + r[t], V{} + r[t + 1 < n_valid ? t + 1 : t]);
+      }
+      measure(V{} + r[t]);
+    }
   } else {
-    V tile[kTile];
+    V tile[kTile + 1];  // one sample of lookahead for the tyre damper
     for (int64_t t0 = 0; t0 < n_valid; t0 += kTile) {
       const int64_t n = std::min<int64_t>(kTile, n_valid - t0);
+      const int64_t loaded = kDamped ? std::min<int64_t>(n + 1, n_valid - t0) : n;
       for (int l = 0; l < W; ++l)
-        for (int64_t k = 0; k < n; ++k) tile[k][l] = u[l][t0 + k];
-      for (int64_t k = 0; k < n; ++k) step(t0 + k, tile[k]);
+        for (int64_t k = 0; k < loaded; ++k) tile[k][l] = u[l][t0 + k];
+      for (int64_t k = 0; k < n; ++k) step(t0 + k, tile[k], tile[k + 1 < loaded ? k + 1 : k]);
     }
   }
 
@@ -166,6 +185,35 @@ void run_block(const T* roads, int64_t n_t, const int32_t* road_of, const T* coe
     o[(M + 1) * n_sims] = static_cast<T>(lift[l]);
     o[(M + 2) * n_sims] = tmax[l];
   }
+}
+
+template <typename T>
+void run_block(const T* roads, int64_t n_t, const int32_t* road_of, const T* coef,
+               int64_t n_sims, int64_t s0, int64_t n_settle, int64_t n_valid, T* out) {
+  using V = typename Simd<T>::V;
+  constexpr int W = Simd<T>::W;
+
+  V c[K];
+  const T* u[W];
+  bool uniform = true;
+  for (int l = 0; l < W; ++l) {
+    const int64_t s = std::min<int64_t>(s0 + l, n_sims - 1);
+    for (int k = 0; k < K; ++k) c[k][l] = coef[k * n_sims + s];
+    u[l] = roads + static_cast<int64_t>(road_of[s]) * n_t;
+    uniform = uniform && u[l] == u[0];
+  }
+  // A tyre damper anywhere in the vector: run its terms for every lane (exact zeros for the
+  // undamped ones, so a lane's numbers do not depend on its neighbours).
+  bool damped = false;
+  for (int l = 0; l < W; ++l) {
+    damped = damped || c[kDv][l] != 0;
+    for (int i = 0; i < M * N; ++i)
+      if ((DMASK >> i) & 1ULL) damped = damped || c[kC + i][l] != 0;
+  }
+  if (damped)
+    run_lanes<T, true>(c, u, uniform, n_sims, s0, n_settle, n_valid, out);
+  else
+    run_lanes<T, false>(c, u, uniform, n_sims, s0, n_settle, n_valid, out);
 }
 
 template <typename T>
