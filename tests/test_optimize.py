@@ -6,13 +6,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from qcm_jax import scenario as sc_lib
 from qcm_jax.cli import main
 from qcm_jax.optimize import DesignProblem, make_objective, nondominated, objective_args
 from qcm_jax.road import RoadSpec
 from qcm_jax.selection import evaluate_conditions, paper_comparison_columns, paper_table5, recommend
 from qcm_jax.simulate import Scenario
-from qcm_jax.study import optimize_study
 
 
 @pytest.mark.slow  # > 15 s; covered in CI by the cheaper tests beside it
@@ -50,10 +48,16 @@ def test_nondominated_against_brute_force():
 
 
 @pytest.fixture(scope="module")
-def paper_run():
-    settings = sc_lib.defaults()
-    settings["optimize"].update(pop=60, generations=60)
-    return optimize_study(settings, None, grid=(300, 160))
+def paper_run(tmp_path_factory):
+    """``qcm-jax reproduce`` at the paper's settings but a smaller NSGA-II (pop 60, 60
+    generations) and two roads (so the one-road front is run too): one run, its files and its
+    summary, for the tests of the front's quality and of what reproduce writes."""
+    out = tmp_path_factory.mktemp("paper") / "paper"
+    assert main(["reproduce", "--out", str(out), "--pop", "60", "--generations", "60",
+                 "--seeds", "2", "--quiet"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    pareto = np.genfromtxt(out / "pareto.csv", delimiter=",", names=True)
+    return {"out": out, "summary": summary, "pareto": pareto}
 
 
 def test_front_quality_against_dense_grid(paper_run):
@@ -63,14 +67,14 @@ def test_front_quality_against_dense_grid(paper_run):
     assert ((x[:, 0] >= 1.0) & (x[:, 0] <= 4.0) & (x[:, 1] >= 0.1) & (x[:, 1] <= 0.9)).all()
     assert nondominated(f).all()
     assert len(np.unique(x, axis=0)) >= 20
-    hv = paper_run["hypervolume"]
+    hv = paper_run["summary"]["hypervolume"]
     assert hv["grid_designs"] >= 300 * 160
     assert hv["hv_ratio_to_grid"] >= 0.99
     assert hv["hv_final"] >= hv["hv_nsga2"]  # the polish never loses hypervolume
 
 
 def test_recommended_design_is_the_papers(paper_run):
-    r = paper_run["recommended"]
+    r = paper_run["summary"]["recommended"]
     assert abs(r["f_ns"] - 1.0) < 0.1
     assert 0.12 <= r["xi"] <= 0.3
     assert 9000 < r["k_s"] < 11000
@@ -96,11 +100,8 @@ def test_paper_designs_within_20_percent():
             assert np.abs(rel).max() < 0.20, (cond, q, rel)
 
 
-def test_reproduce_writes_everything(tmp_path, capsys):
-    out = tmp_path / "paper"
-    code = main(["reproduce", "--out", str(out), "--pop", "16", "--generations", "4",
-                 "--seeds", "2", "--grid-fn", "30", "--grid-xi", "16", "--quiet"])
-    assert code == 0, capsys.readouterr().err
+def test_reproduce_writes_everything(paper_run):
+    out = paper_run["out"]
     for name in ("fig5_roads.png", "fig6_acc_vs_fn.png", "fig7_fdyn_vs_fn.png",
                  "fig8_pareto.png", "table5.csv", "table5.md", "table5_paper.csv",
                  "table5_paper.md", "report.md", "pareto.csv", "history.csv", "run.json"):
