@@ -228,9 +228,10 @@ class _Physics(NamedTuple):
     dt: jax.Array  # s
     n_settle: jax.Array  # int32, samples driven before the statistics start
     static: jax.Array | None  # (n_cases,) F_stat of each case's vehicle, N, None when m_s varies
+    first_road_only: jax.Array  # bool: the statistics over each case's first road alone
 
 
-def _physics(problem: DesignProblem) -> _Physics:
+def _physics(problem: DesignProblem, first_road_only: bool = False) -> _Physics:
     dtype = check_dtype(problem.dtype)
     sc = problem.scenario
     # numpy arrays: the objective's arguments, nothing computed (or compiled) here
@@ -240,7 +241,7 @@ def _physics(problem: DesignProblem) -> _Physics:
         static = np.asarray([cases_lib.case_scenario(sc, c).vehicle.static_load
                              for c in cases_lib.case_grid(problem.cases)], dtype)
     return _Physics(vehicle, np.asarray(sc.dt, dtype), np.asarray(settle_steps(sc), np.int32),
-                    static)
+                    static, np.asarray(first_road_only))
 
 
 def _structure(problem: DesignProblem) -> DesignProblem:
@@ -253,14 +254,17 @@ def _structure(problem: DesignProblem) -> DesignProblem:
                                                  settle_time=0.0))
 
 
-def objective_args(problem: DesignProblem, seeds):
+def objective_args(problem: DesignProblem, seeds, *, first_road_only: bool = False):
     """The data argument of the objective: ``(per speed, physics)``.
 
     ``per speed`` has one entry per group of cases with one speed. Time method: each entry is
     that speed's road inputs ``(rows, T_in)``, rows K-major (``n_K · n_seeds``, at least 2: a
     single road is duplicated so that the kernel never sees a length-1 axis). Spectral: each
     entry is ``(freqs (H,), amps (n_K, H))``. ``physics`` holds the vehicle, ``dt``, the
-    settling samples and each case's static load.
+    settling samples, each case's static load and ``first_road_only``: with it the
+    statistics are those of each case's first road alone, the others simulated but not
+    counted (how :func:`optimize` runs a one-road problem in the program of a problem with
+    more roads; see its ``layout``).
     """
     dtype = check_dtype(problem.dtype)
     seeds = np.atleast_1d(np.asarray(seeds))
@@ -279,7 +283,7 @@ def objective_args(problem: DesignProblem, seeds):
         if roads.shape[0] == 1:
             roads = jnp.concatenate([roads, roads], axis=0)
         data.append(roads)
-    return tuple(data), _physics(problem)
+    return tuple(data), _physics(problem, first_road_only)
 
 
 def _case_vehicles(problem: DesignProblem, x, static=None):
@@ -401,7 +405,13 @@ def _make_objective(problem: DesignProblem):
 
     def statistics(x, data):
         m = _simulated(problem, x, data, n_seeds if problem.method == "time" else 1)
-        return point_statistics(problem, m, xp=jnp)
+        stats = point_statistics(problem, m, xp=jnp)
+        if m.acc_rms.shape[1] == 1:
+            return stats
+        # The one-road problem padded to this layout: the same reduction as its own program's
+        # (over each case's first road), selected by data, so one compiled program serves both.
+        first = point_statistics(problem, Metrics(*(f[:, :1] for f in m)), xp=jnp)
+        return {k: jnp.where(data[1].first_road_only, first[k], v) for k, v in stats.items()}
 
     def objective(x, data):
         stats = statistics(x, data)
@@ -424,18 +434,29 @@ def _make_objective(problem: DesignProblem):
 
 
 def optimize(problem: DesignProblem, seeds, *, pop_size: int = 100, n_generations: int = 100,
-             ga_seed: int = 0, callback=None, state=None, ref_point=None):
-    """NSGA-II over the problem; returns the :class:`qcm_jax.nsga2.Result`."""
+             ga_seed: int = 0, callback=None, state=None, ref_point=None, layout: int = 1):
+    """NSGA-II over the problem; returns the :class:`qcm_jax.nsga2.Result`.
+
+    ``layout``: a one-road problem (``n_seeds = 1``) may run in the compiled generation of the
+    same problem with ``layout`` roads (its road in every row, the statistics over the first
+    row alone: the same numbers as its own program's), so that a study optimizing both (the
+    robust front and the paper's one-road front) compiles NSGA-II once, at the price of
+    simulating ``layout - 1`` unused roads per design.
+    """
     validate_problem(problem)
     seeds = np.atleast_1d(np.asarray(seeds))
     if len(seeds) != problem.n_seeds:
         raise ValueError(f"seeds: {len(seeds)} given, the problem is set for {problem.n_seeds}")
-    objective, constraints = make_objective(problem)
+    if layout > 1 and problem.n_seeds == 1 and problem.method == "time":
+        host = problem._replace(n_seeds=int(layout))
+        args = objective_args(host, np.repeat(seeds, layout), first_road_only=True)
+    else:
+        host, args = problem, objective_args(problem, seeds)
+    objective, constraints = make_objective(host)
     return nsga2.minimize(
         objective, problem.space.lower, problem.space.upper, pop_size=pop_size,
         n_generations=n_generations, seed=ga_seed, constraints=constraints, callback=callback,
-        state=state, ref_point=ref_point, args=(objective_args(problem, seeds),),
-        dtype=check_dtype(problem.dtype),
+        state=state, ref_point=ref_point, args=(args,), dtype=check_dtype(problem.dtype),
     )
 
 

@@ -113,8 +113,10 @@ def evaluate_front(problem: DesignProblem, seeds, x):
 
 
 def run_nsga(problem, seeds, *, pop_size, n_generations, ga_seed, checkpoint: Path | None,
-             checkpoint_every: int, resume: bool, meta: dict, on_generation=None):
+             checkpoint_every: int, resume: bool, meta: dict, on_generation=None,
+             layout: int = 1):
     """NSGA-II with atomic checkpoints; resumes from ``checkpoint`` when asked and present.
+    ``layout``: see :func:`qcm_jax.optimize.optimize`.
 
     Returns:
         ``(result, history)`` where history holds every generation of the whole run
@@ -147,7 +149,7 @@ def run_nsga(problem, seeds, *, pop_size, n_generations, ga_seed, checkpoint: Pa
         return False
 
     result = optimize(problem, seeds, pop_size=pop_size, n_generations=n_generations,
-                      ga_seed=ga_seed, callback=callback, state=state)
+                      ga_seed=ga_seed, callback=callback, state=state, layout=layout)
     history = {k: np.asarray(v) for k, v in records.items()}
     return result, history
 
@@ -230,7 +232,7 @@ def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, gr
             prob, sd_seeds, pop_size=o["pop"], n_generations=o["generations"],
             ga_seed=o["ga_seed"], checkpoint=None if out is None else out / ckpt,
             checkpoint_every=o["checkpoint_every"], resume=resume, meta=part_meta,
-            on_generation=progress,
+            on_generation=progress, layout=len(seeds),  # one NSGA-II program for both runs
         )
         x = np.asarray(result.x, np.float64)
         f, sd, stats, sds = evaluate_front(prob, sd_seeds, x)

@@ -1,0 +1,63 @@
+"""What a run costs besides its simulations: programs shared instead of compiled again.
+
+Compilations are counted with ``jax.monitoring`` (one ``backend_compile_duration`` event per
+XLA compilation, a persistent-cache read included), the numbers checked against independent
+references (simulate, scipy-free: the driver's own programs are tested against lsim elsewhere).
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax import monitoring
+
+from qcm_jax import optimize as opt
+from qcm_jax.road import RoadSpec
+from qcm_jax.simulate import Scenario, simulate
+from qcm_jax.vehicle import stiffness_damping
+
+_COMPILES = []
+monitoring.register_event_duration_secs_listener(
+    lambda name, secs, **kw: _COMPILES.append(secs)
+    if name == "/jax/core/compile/backend_compile_duration" else None)
+
+SHORT = Scenario(road=RoadSpec(length=30.0))
+X = np.array([[1.3, 0.25], [2.2, 0.6], [3.7, 0.11]], np.float32)
+
+
+def test_one_road_problem_runs_in_the_program_of_more_roads():
+    # The paper's one-road front in the robust problem's compiled objective: its road in every
+    # row, the statistics over the first (a flag in the data, so no new program), and the
+    # numbers are simulate's on that one road.
+    main = opt.DesignProblem(scenario=SHORT, n_seeds=3)
+    objective, _ = opt.make_objective(main)
+    jitted = jax.jit(objective)
+    robust = np.asarray(jitted(jnp.asarray(X), opt.objective_args(main, [4, 5, 6])))
+    before = len(_COMPILES)
+    padded = np.asarray(jitted(jnp.asarray(X), opt.objective_args(
+        main, [5, 5, 5], first_road_only=True)))
+    assert len(_COMPILES) == before  # the flag and the roads are data
+    k_s, b_s = stiffness_damping(250.0, X[:, 0].astype(np.float64), X[:, 1].astype(np.float64))
+    one = simulate(SHORT, k_s, b_s, [5], dtype=jnp.float64)
+    # float32 objective against float64 simulations: rounding only
+    np.testing.assert_allclose(padded[:, 0], one.acc_rms[0], rtol=2e-5)
+    np.testing.assert_allclose(padded[:, 1], one.fdyn_rms[0], rtol=2e-5)
+    three = simulate(SHORT, k_s, b_s, [4, 5, 6], dtype=jnp.float64)
+    np.testing.assert_allclose(robust[:, 0], three.acc_rms.mean(0), rtol=2e-5)
+    assert not np.allclose(robust[:, 0], padded[:, 0], rtol=1e-3)  # the flag matters
+
+
+@pytest.mark.slow  # one NSGA-II compilation (~10 s on 2 cores)
+def test_study_compiles_nsga2_once_for_both_fronts():
+    # optimize with several roads also runs the paper's one-road problem (for Fig. 8): in the
+    # same compiled generation, and it gives the front its own program gives, up to rounding.
+    from qcm_jax.nsga2._algorithm import _run_chunk
+
+    main = opt.DesignProblem(scenario=SHORT._replace(speed=29.0), n_seeds=2)
+    one = main._replace(n_seeds=1)
+    before = _run_chunk._cache_size()
+    opt.optimize(main, [0, 1], pop_size=8, n_generations=3)
+    shared = opt.optimize(one, [0], pop_size=8, n_generations=3, layout=2)
+    assert _run_chunk._cache_size() == before + 1
+    own = opt.optimize(one, [0], pop_size=8, n_generations=3)
+    np.testing.assert_allclose(shared.state.f, own.state.f, rtol=1e-5)
