@@ -149,8 +149,8 @@ def check_road_file(settings: dict) -> None:
         raise InputError(f"--iso-class = {r['iso_class']}: {given} replaces the synthetic "
                          "road; give one or the other")
     if settings.get("sweep", {}).get("road_k"):
-        raise InputError(f"--road-k: {given} replaces the synthetic roads; a grid of K "
-                         "needs eq. 15 roads")
+        raise InputError(f"--road-k/--iso-class: {given} replaces the synthetic roads; a "
+                         "grid of K values or ISO classes needs eq. 15 roads")
     if s["method"] == "spectral":
         raise InputError(f"--method spectral: needs eq. 15's harmonics; {given} runs with "
                          "--method time")

@@ -110,6 +110,11 @@ def test_cli_refusals(tmp_path, capsys):
                    "spectral")
     assert_refused(["road", "--road-file", str(good), "--road-k", "2", "3"], capsys,
                    "--road-k")
+    assert_refused(["sweep", "--road-file", str(good), "--iso-class", "C", "--fn", "1"], capsys,
+                   "--iso-class", "eq. 15")
+    assert_refused(["response", "--road-file", str(good), "--plot", str(tmp_path / "H.png")],
+                   capsys, "--road-file", "|H(f)|")
+    assert not (tmp_path / "H.png").exists()
     assert_refused(["simulate", "--road-file", str(good), "--crg-v", "0.5"], capsys,
                    "--crg-v", ".crg")
     assert_refused(["reproduce", "--road-file", str(good), "--out", str(tmp_path / "r")],

@@ -225,6 +225,7 @@ def _cmd_sweep(args) -> int:
         settings = _settings(args, [_SCENARIO_FLAGS, _SWEEP_AXES])
         if class_ks:
             settings["sweep"]["road_k"] = class_ks
+            sc.check_road_file(settings)  # ISO classes are K values: none with a road file
         no_figures, out_dir = args.no_figures, args.out
     dtype = _enable_x64(settings)
     with input_errors():
@@ -352,6 +353,10 @@ def _cmd_response(args) -> int:
     from qcm_jax.vehicle import validate_design
 
     settings = _settings(args, [_SCENARIO_FLAGS, _SINGLE_ROAD, _DESIGN])
+    if settings["road"]["file"]:
+        raise UsageError(f"--road-file {settings['road']['file']}: response draws the "
+                         "frequency responses |H(f)|, which no road changes; drive the road "
+                         "with simulate or wheel-load")
     with input_errors():
         scenario = sc.build_scenario(settings)
         limits.check_response(_n_designs(settings))
