@@ -26,10 +26,13 @@ from qcm_jax import cli
 from qcm_jax.checkpoints import CheckpointError, load_checkpoint
 from qcm_jax.metadata import project_version
 
-GENERATIONS = 200  # 2–15 ms each on this machine; the run is frozen (SIGSTOP) to be read
-OPTIMIZE = ["optimize", "--pop", "16", "--generations", str(GENERATIONS),
-            "--checkpoint-every", "2", "--no-grid", "--no-figures", "--no-polish", "--quiet",
-            "--length", "50"]
+from _runs import SMALL_PROBLEM
+
+GENERATIONS = 200  # a few ms each; the run is frozen (SIGSTOP) to be read
+# tests/_runs.py's optimize problem: the same compiled programs (generations and checkpoints
+# change none), so that in the whole suite these processes read them from its compilation cache.
+OPTIMIZE = [*SMALL_PROBLEM, "--generations", str(GENERATIONS), "--checkpoint-every", "2",
+            "--no-figures"]
 TIMEOUT_S = 120
 
 
@@ -95,11 +98,11 @@ def runs(tmp_path_factory):
             "killed_copy": root / "killed_copy", "killed_at": killed_at}
 
 
-def test_killed_run_resumes_to_the_uninterrupted_result(runs):
-    proc = subprocess.run(_qcm("optimize", "--resume", str(runs["killed"]), "--quiet"),
-                          env=_env(), capture_output=True, text=True, timeout=TIMEOUT_S,
-                          check=False)
-    assert proc.returncode == 0, proc.stderr[-2000:]
+def test_killed_run_resumes_to_the_uninterrupted_result(runs, x64_off, capsys):
+    # Resumed in this process, as the console script runs (x64 off: tests/test_float32_path.py
+    # shows the two write the same bytes).
+    assert cli.main(["optimize", "--resume", str(runs["killed"]), "--quiet"]) == 0, \
+        capsys.readouterr().err
     for name in ("pareto.csv", "history.csv", "table5.csv"):
         resumed = (runs["killed"] / name).read_bytes()
         assert resumed == (runs["reference"] / name).read_bytes(), f"{name} differs"
@@ -205,15 +208,11 @@ def test_rerun_of_a_simulation_reproduces_its_results(tmp_path, monkeypatch, cap
 # resume across versions
 # ---------------------------------------------------------------------------------------------
 
-SMALL = ["optimize", "--pop", "8", "--generations", "2", "--checkpoint-every", "1",
-         "--no-grid", "--no-figures", "--no-polish", "--quiet", "--length", "30"]
-
-
 @pytest.fixture(scope="module")
-def other_version_run(tmp_path_factory):
-    """A finished small optimize run whose run.json says another qcm-jax version made it."""
+def other_version_run(runs, tmp_path_factory):
+    """The finished reference run, its run.json saying another qcm-jax version made it."""
     folder = tmp_path_factory.mktemp("versions") / "run"
-    assert cli.main([*SMALL, "--out", str(folder)]) == 0
+    shutil.copytree(runs["reference"], folder)
     run = json.loads((folder / "run.json").read_text())
     assert run["qcm_jax_version"] == project_version()  # the key the check reads
     run["qcm_jax_version"] = "0.0.1-older"
@@ -234,7 +233,8 @@ def test_resume_of_another_versions_run_is_refused(other_version_run, tmp_path, 
     assert _files(folder) == before
 
 
-def test_resume_of_another_versions_run_when_allowed(other_version_run, tmp_path, capsys):
+def test_resume_of_another_versions_run_when_allowed(other_version_run, tmp_path, capsys,
+                                                    x64_off):
     folder = tmp_path / "run"
     shutil.copytree(other_version_run, folder)
     assert cli.main(["optimize", "--resume", str(folder), "--allow-other-version",
