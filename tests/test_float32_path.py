@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from qcm_jax import cli, nsga2, simulate
+from qcm_jax.nsga2 import _problems as problems
 from qcm_jax.simulate import Scenario
 
 from _runs import SMALL_OPTIMIZE
@@ -39,23 +40,19 @@ def test_float32_simulation_does_not_depend_on_x64(x64, fresh_process_metrics):
 
 
 def test_nsga2_float32_is_deterministic_and_sane(x64):
-    def zdt1(x):
-        g = 1 + 9 * x[:, 1:].mean(axis=1)
-        return np.stack([x[:, 0], g * (1 - np.sqrt(x[:, 0] / g))], axis=-1)
-
-    import jax.numpy as jnp
-
-    def objective(x):
-        g = 1 + 9 * jnp.mean(x[:, 1:], axis=1)
-        return jnp.stack([x[:, 0], g * (1 - jnp.sqrt(x[:, 0] / g))], axis=-1)
-
-    runs = [nsga2.minimize(objective, np.zeros(5), np.ones(5), pop_size=40, n_generations=60,
-                           seed=3) for _ in range(2)]
+    # tests/test_nsga2.py's small ZDT1 run (30 variables, pop 20, 30 generations): with x64 on
+    # the program it compiles is this one.
+    lower, upper = problems.zdt_bounds(30)
+    runs = [nsga2.minimize(problems.zdt1, lower, upper, pop_size=20, n_generations=30,
+                           ref_point=[1.1, 1.1], seed=3) for _ in range(2)]
     np.testing.assert_array_equal(runs[0].x, runs[1].x)
     x, f = np.asarray(runs[0].x), np.asarray(runs[0].f)
     assert x.dtype == np.float32 and ((x >= 0) & (x <= 1)).all()
-    np.testing.assert_allclose(f, zdt1(x.astype(np.float64)), rtol=1e-4, atol=1e-5)
-    assert f[:, 1].min() < 1.0 and len(f) >= 5  # it went somewhere in 60 generations
+    g = 1 + 9 * x[:, 1:].astype(np.float64).mean(axis=1)  # ZDT1 in numpy
+    np.testing.assert_allclose(f, np.stack([x[:, 0], g * (1 - np.sqrt(x[:, 0] / g))], -1),
+                               rtol=1e-4, atol=1e-5)
+    # it went somewhere: at a random start g ≈ 1 + 9 · 0.5 (29 uniforms), so f2 ≳ 4 at f1 = 0
+    assert f[:, 1].min() < 1.5 and len(f) >= 5
 
 
 def test_optimize_in_process_is_what_the_console_script_writes(tmp_path, x64_off):
