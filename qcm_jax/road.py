@@ -223,13 +223,23 @@ def road_samples_from(amplitudes, seeds, n_samples: int, *, dtype=jnp.float32,
                       key: jax.Array | None = None) -> jax.Array:
     """:func:`road_samples` from the amplitudes A_i ``(N,)`` (m) and M = ``n_samples``.
 
-    One compiled program per (M, N, number of seeds, dtype): the amplitudes are data, so a new
-    roughness (K, n0, ISO class) compiles nothing.
+    One compiled program per (M, N, number of seeds rounded up to a multiple of
+    :data:`SEED_BLOCK`, dtype): the amplitudes are data, so a new roughness (K, n0, ISO class)
+    compiles nothing, and one road or eight share a program (a road never depends on the
+    other seeds of its batch, so the padding rows change nothing).
     """
     if key is None:
         key = jax.random.PRNGKey(ROAD_STREAM)
-    seeds = jnp.asarray(np.atleast_1d(np.asarray(seeds)), dtype=jnp.uint32)
-    return _road_samples(key, seeds, jnp.asarray(amplitudes, dtype), n_samples=n_samples)
+    seeds = np.atleast_1d(np.asarray(seeds)).reshape(-1)
+    n = seeds.size
+    padded = np.pad(seeds, (0, -n % SEED_BLOCK), mode="edge") if n else seeds
+    h = _road_samples(key, jnp.asarray(padded, dtype=jnp.uint32),
+                      jnp.asarray(amplitudes, dtype), n_samples=n_samples)
+    return h if padded.size == n else h[:n]
+
+
+# Seeds are synthesized in batches of a multiple of this many (one to eight roads: one program).
+SEED_BLOCK = 8
 
 
 @functools.partial(jax.jit, static_argnames=("n_samples",))

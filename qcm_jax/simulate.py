@@ -101,6 +101,8 @@ MAX_ROAD_SAMPLES = 1 << 24
 # Fewest lanes a chunk holds (256 simulations are ~0.6 ms of the native kernel): small batches
 # share one compiled shape instead of compiling their own.
 MIN_LANES = 256
+# Fewest road rows a chunk holds: one-road and eight-road evaluations share a shape.
+MIN_ROWS = 8
 # Designs whose coefficients (K ≈ 40 numbers each) are computed once for all chunks of a run.
 MAX_SHARED_DESIGNS = 1 << 18
 # Per-executable XLA options of the driver's programs: none. The 512-bit-vector option of the
@@ -813,10 +815,11 @@ def _plan(n_roads: int, n_designs: int, max_batch: int, per_device: int, n_sampl
     A chunk of L consecutive lanes drives at most ⌊(L − 1)/n_designs⌋ + 2 roads. Chunks hold
     at most ``max_batch`` lanes and :data:`MAX_ROAD_SAMPLES` road samples. Every chunk shape
     is one compilation, so the shapes come from a short list shared by every call: a grid that
-    fits in one chunk takes one of 4 sizes per octave from :data:`MIN_LANES` up (≤ 25 %
-    padding, a few ms of work on a small batch); a bigger one is cut into equal chunks (a
-    vector of padding each, one shape per grid size: their work dwarfs a compilation); the
-    road rows are a power of two from 4 up (a padded row is one more road synthesized, ~0.2 ms).
+    fits in one chunk takes a power of two from :data:`MIN_LANES` up (≤ 2× padding, a few ms
+    of work on a small batch: the studies' many small evaluations share a handful of shapes);
+    a bigger one is cut into equal chunks (a vector of padding each, one shape per grid size:
+    their work dwarfs a compilation); the road rows are a power of two from
+    :data:`MIN_ROWS` up (a padded row is one more road synthesized, ~0.2 ms).
     """
     total = n_roads * n_designs
     cap = max(per_device, max_batch // per_device * per_device)
@@ -826,11 +829,11 @@ def _plan(n_roads: int, n_designs: int, max_batch: int, per_device: int, n_sampl
     chunks = -(-total // cap)
     if chunks == 1:
         lanes = max(total, min(MIN_LANES, cap))
-        lanes = min(_round_up(_round_up(lanes, max(1, _next_pow2(lanes) // 8)), per_device), cap)
+        lanes = min(_round_up(_next_pow2(lanes), per_device), cap)
     else:  # equal chunks, whole vectors: at most a vector per chunk of padding
         lanes = _round_up(-(-total // chunks), per_device)
     rows = min(n_roads, (lanes - 1) // n_designs + 2)
-    rows = max(rows, min(max(4, _next_pow2(rows)), row_cap))
+    rows = max(rows, min(max(MIN_ROWS, _next_pow2(rows)), row_cap))
     return _Plan(lanes, rows, -(-total // lanes))
 
 

@@ -61,3 +61,26 @@ def test_study_compiles_nsga2_once_for_both_fronts():
     assert _run_chunk._cache_size() == before + 1
     own = opt.optimize(one, [0], pop_size=8, n_generations=3)
     np.testing.assert_allclose(shared.state.f, own.state.f, rtol=1e-5)
+
+
+def test_small_evaluations_share_chunk_shapes():
+    # The studies' small evaluations (one road or eight, 21 to 800 designs) fall on a handful
+    # of chunk shapes (each shape is one compilation of the kernel's program).
+    from qcm_jax.simulate import LANES, MIN_ROWS, _plan
+
+    shapes = {(p.lanes, p.rows) for p in (_plan(r, d, 32768, LANES, 8448) for r, d in
+                                          ((1, 100), (8, 21), (1, 200), (8, 32)))}
+    assert shapes == {(256, MIN_ROWS)}
+    assert _plan(8, 100, 32768, LANES, 8448)[:2] == _plan(1, 1000, 32768, LANES, 8448)[:2]
+
+
+def test_one_to_eight_roads_share_a_program():
+    from qcm_jax.road import road_samples
+
+    road = SHORT.road
+    eight = np.asarray(road_samples(road, np.arange(8), 30.0, 0.001))
+    before = len(_COMPILES)
+    for n in (1, 3, 8):
+        np.testing.assert_array_equal(np.asarray(road_samples(road, np.arange(n), 30.0, 0.001)),
+                                      eight[:n])  # a road never depends on its batch
+    assert all(secs < 0.1 for secs in _COMPILES[before:])  # at most an eager slice

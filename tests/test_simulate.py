@@ -282,15 +282,14 @@ def test_chunks_are_whole_lanes_with_little_padding(n_roads, n_designs, per_devi
     # A chunk's roads fit its table, and the table fits the road memory cap.
     assert plan.rows >= min(n_roads, (plan.lanes - 1) // n_designs + 2)
     assert plan.rows * n_samples <= max(2 * n_samples, MAX_ROAD_SAMPLES)
-    # Padding: whole vectors, the MIN_LANES floor, then at most a quarter octave on one chunk;
+    # Padding: whole vectors, the MIN_LANES floor, then at most an octave on one chunk;
     # equal chunks (a vector of padding each) when the grid needs several.
     least = -(-total // per_device) * per_device
     padded = plan.chunks * plan.lanes
     if plan.chunks == 1:
-        assert padded <= max(min(MIN_LANES, max_batch), 1.25 * least + per_device)
-        # Few shapes: one of 4 sizes per octave (or the cap).
-        step = max(1, _next_pow2(plan.lanes) // 8)
+        assert padded <= max(min(MIN_LANES, max_batch), 2 * least)
+        # Few shapes: a power of two (or the cap).
         road_capped = (plan.rows + 1) * n_samples > MAX_ROAD_SAMPLES
-        assert plan.lanes % step == 0 or plan.lanes == max_batch or road_capped
+        assert plan.lanes == _next_pow2(plan.lanes) or plan.lanes == max_batch or road_capped
     else:
         assert padded <= total + plan.chunks * per_device
