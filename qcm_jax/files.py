@@ -18,6 +18,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
+from qcm_jax.errors import InputError
+
 __all__ = [
     "OutputError",
     "OutputExistsError",
@@ -34,12 +36,30 @@ __all__ = [
 PathLike = str | os.PathLike
 
 
-class OutputError(ValueError):
-    """An output folder or file cannot be used (not creatable, not writable, not a folder)."""
+class OutputError(InputError):
+    """An output folder or file cannot be used (not creatable, not writable, not a folder):
+    bad input (an :class:`~qcm_jax.errors.InputError`, so a ``ValueError``).
+
+    ``str()`` names the parameter (``out = PATH: why``); :attr:`parameter`, :attr:`path` and
+    :attr:`reason` let a front end say it in its own words (the CLI: ``--out PATH: why``).
+    """
+
+    def __init__(self, path, reason: str, *, parameter: str = "out"):
+        self.path, self.reason, self.parameter = Path(path), reason, parameter
+        super().__init__(f"{parameter} = {self.path}: {reason}{self._remedy()}")
+
+    def _remedy(self) -> str:
+        return ""
 
 
 class OutputExistsError(OutputError):
     """The output folder exists and is not empty, and overwriting was not allowed."""
+
+    def __init__(self, path):
+        super().__init__(path, "folder exists and is not empty")
+
+    def _remedy(self) -> str:
+        return " (force=True overwrites it)"
 
 
 # --------------------------------------------------------------------------------------------
@@ -101,7 +121,8 @@ def atomic_write(
     final = Path(path)
     folder = final.parent if str(final.parent) else Path(".")
     if not folder.is_dir():
-        raise OutputError(f"{final}: cannot write, folder {folder} does not exist")
+        raise OutputError(final, f"cannot write, folder {folder} does not exist",
+                          parameter="path")
     suffix = final.suffix if suffix is None else suffix
     fd, tmp_name = tempfile.mkstemp(dir=folder, prefix=f".{final.name}.", suffix=suffix + ".tmp")
     tmp = Path(tmp_name)
@@ -179,21 +200,19 @@ def check_out_dir(path: PathLike, *, force: bool = False) -> Path:
     out = Path(path).expanduser()
     if out.exists():
         if not out.is_dir():
-            raise OutputError(f"--out {out}: exists and is not a folder")
+            raise OutputError(out, "exists and is not a folder")
         if not os.access(out, os.W_OK | os.X_OK):
-            raise OutputError(f"--out {out}: folder is not writable")
+            raise OutputError(out, "folder is not writable")
         if not force and any(out.iterdir()):
-            raise OutputExistsError(
-                f"--out {out}: folder exists and is not empty (use --force to overwrite)"
-            )
+            raise OutputExistsError(out)
         return out
     ancestor = out.absolute().parent
     while not ancestor.exists() and ancestor != ancestor.parent:
         ancestor = ancestor.parent
     if not ancestor.is_dir():
-        raise OutputError(f"--out {out}: cannot create it, {ancestor} is not a folder")
+        raise OutputError(out, f"cannot create it, {ancestor} is not a folder")
     if not os.access(ancestor, os.W_OK | os.X_OK):
-        raise OutputError(f"--out {out}: cannot create it, {ancestor} is not writable")
+        raise OutputError(out, f"cannot create it, {ancestor} is not writable")
     return out
 
 
@@ -214,14 +233,14 @@ def prepare_out_dir(path: PathLike, *, force: bool = False) -> Path:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise OutputError(f"--out {out}: cannot create folder ({exc.strerror or exc})") from exc
+        raise OutputError(out, f"cannot create folder ({exc.strerror or exc})") from exc
     try:
         # os.access can be wrong (network file systems, read-only mounts, root); a real file
         # cannot.
         with tempfile.TemporaryFile(dir=out):
             pass
     except OSError as exc:
-        raise OutputError(f"--out {out}: folder is not writable ({exc.strerror or exc})") from exc
+        raise OutputError(out, f"folder is not writable ({exc.strerror or exc})") from exc
     return out
 
 

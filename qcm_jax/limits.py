@@ -103,10 +103,10 @@ def check_memory(what: str, n_bytes: float, hint: str = "") -> None:
 
 def check_seed_range(first: int, count: int) -> None:
     """Road seeds S … S+N−1 must be below 2³² (``fold_in`` takes a uint32); checked before
-    the seeds themselves are made (``--seeds 1e12`` would be an 8 TB array)."""
+    the seeds themselves are made (10¹² seeds would be an 8 TB array)."""
     check_count(f"last road seed S+N−1 (S = {first:,}, N = {count:,})",
                 float(first) + float(count) - 1, limit=2**32 - 1,
-                hint="seeds are 32-bit: lower --seed or --seeds")
+                hint="seeds are 32-bit: lower the first seed or the number of seeds")
 
 
 def _positive(*values) -> bool:
@@ -138,19 +138,19 @@ def check_road(road, speed: float, dt: float, *, settle_time: float = 0.0,
     samples, harmonics = road_sizes(road, speed, dt)
     if samples == 0.0 or not math.isfinite(float(settle_time)) or float(settle_time) < 0:
         return  # invalid one by one: for the validators to name
-    hint = "use a shorter --length, a higher --speed or a larger --dt"
+    hint = "use a shorter road length, a higher speed or a larger dt"
     check_count(f"road samples L/(v·dt) (length {road.length:g} m, speed {speed:g} m/s, "
                 f"dt {dt:g} s)", samples, limit=INT32_MAX if method != "spectral" else 2**62,
                 hint=hint)
     check_count(f"road harmonics n_max·L (n_max {road.n_max:g} cycles/m, length "
-                f"{road.length:g} m)", harmonics, hint="use a shorter --length or a lower --n-max")
+                f"{road.length:g} m)", harmonics, hint="use a shorter road length or a lower n_max")
     if method == "spectral":
         check_memory(f"{_n(harmonics)} road harmonics", harmonics * HARMONIC_BYTES,
-                     hint="use a shorter --length or a lower --n-max")
+                     hint="use a shorter road length or a lower n_max")
         return
     settle = float(settle_time) / float(dt)
     check_count(f"lead-in steps settle_time/dt ({settle_time:g} s / {dt:g} s)", settle,
-                hint="use a shorter --settle-time or a larger --dt")
+                hint="use a shorter settle_time or a larger dt")
     check_count("time steps per simulation (road samples + lead-in)", samples + 1 + settle,
                 hint=hint)
     check_memory(f"{n_roads} road(s) of {_n(samples)} samples",
@@ -198,7 +198,7 @@ def check_simulation_table(n_rows: int) -> None:
 def check_sweep(n_simulations: int, n_points: int) -> None:
     """A sweep's per-seed results (:data:`SWEEP_BYTES` per simulation) and its summary
     (:data:`SWEEP_POINT_BYTES` per grid point) held at once."""
-    hint = "split it into several sweeps (e.g. ranges of --fn) or use fewer --seeds"
+    hint = "split it into several sweeps (e.g. ranges of f_ns) or use fewer seeds"
     check_count("grid simulations (speeds × road K × seeds × f_ns × ξ_s)", n_simulations,
                 limit=2**53, hint=hint)
     check_memory(f"grid: per-seed results of {n_simulations:,} simulations",
@@ -212,10 +212,10 @@ def check_road_output(road, speed: float, dt: float, n_roads: int) -> None:
     samples, _ = road_sizes(road, speed, dt)
     values = (samples + 1) * (2 + float(n_roads))
     check_count(f"road table cells ({n_roads:,} roads × {_n(samples + 1)} samples)", values,
-                hint="use fewer --seeds or K values, or a shorter --length")
+                hint="use fewer seeds or K values, or a shorter road length")
     check_memory(f"road table of {n_roads:,} roads × {_n(samples + 1)} samples",
                  values * (8 + ROAD_BYTES_PER_SAMPLE),
-                 hint="use fewer --seeds or K values, or a shorter --length")
+                 hint="use fewer seeds or K values, or a shorter road length")
 
 
 def check_trajectory(scenario, n_designs: int = 1, n_seeds: int = 1) -> None:
@@ -225,7 +225,7 @@ def check_trajectory(scenario, n_designs: int = 1, n_seeds: int = 1) -> None:
     steps = samples + 1 + float(_settle_time(scenario)) / float(scenario.dt)
     check_memory(f"time history of {_n(steps)} steps",
                  steps * float(n_designs) * float(n_seeds) * TRAJECTORY_BYTES,
-                 hint="use a shorter --length or a larger --dt")
+                 hint="use a shorter road length or a larger dt")
 
 
 def check_response(n_designs: int) -> None:
@@ -238,8 +238,8 @@ def check_optimization(scenario, pop_size: int, n_generations: int, n_seeds: int
                        grid: tuple[int, int] | None = None, method: str = "time") -> None:
     """optimize: every road held at once (the compiled generations drive the population over
     all of them), parents and offspring simulated together, the reference grid sweep."""
-    check_count("--generations", n_generations, hint="the generation counter is int32")
-    check_count("--pop", pop_size, limit=INT32_MAX // 2,
+    check_count("generations", n_generations, hint="the generation counter is int32")
+    check_count("population size", pop_size, limit=INT32_MAX // 2,
                 hint="parents and offspring together are indexed in int32")
     samples, _ = road_sizes(scenario.road, scenario.speed, scenario.dt)
     steps = samples + 1 + _settle_time(scenario) / float(scenario.dt)
@@ -249,8 +249,8 @@ def check_optimization(scenario, pop_size: int, n_generations: int, n_seeds: int
             check_simulation(scenario, n_seeds, int(grid[0]) * int(grid[1]), method=method)
         return
     check_count(f"road samples of all seeds ({n_seeds:,} × {_n(steps)})",
-                float(n_seeds) * steps, hint="use fewer --seeds or a shorter --length")
+                float(n_seeds) * steps, hint="use fewer seeds or a shorter road length")
     check_memory(f"{n_seeds:,} roads of {_n(steps)} samples held at once",
-                 float(n_seeds) * steps * 8, hint="use fewer --seeds or a shorter --length")
+                 float(n_seeds) * steps * 8, hint="use fewer seeds or a shorter road length")
     if grid is not None:
         check_simulation(scenario, n_seeds, int(grid[0]) * int(grid[1]))

@@ -128,7 +128,7 @@ def _read_cached(resolved: str, shown: str, _size: int, _mtime: int, crg_v: floa
     if resolved.lower().endswith(".crg"):
         return read_crg_profile(resolved, v=crg_v, name=shown)
     if crg_v != 0.0:
-        raise InputError(f"--crg-v = {crg_v:g}: a lateral offset needs a .crg road file, "
+        raise InputError(f"crg_v = {crg_v:g}: a lateral offset needs a .crg road file, "
                          f"{shown} is CSV")
     return read_csv_profile(resolved, name=shown)
 
@@ -215,7 +215,7 @@ def read_crg_profile(path, *, v: float = 0.0, name: str | None = None) -> RoadPr
                          f"pyopencrg: {CRG_HINT}") from None
     v = float(v)
     if not math.isfinite(v):
-        raise InputError(f"--crg-v = {v}: must be a finite lateral offset, m")
+        raise InputError(f"crg_v = {v}: must be a finite lateral offset, m")
     try:
         road = pyopencrg.read(os.fspath(path), apply_mods=True)
     except Exception as err:  # pyopencrg's CrgCheckError, a parse error: the file's fault
@@ -223,7 +223,7 @@ def read_crg_profile(path, *, v: float = 0.0, name: str | None = None) -> RoadPr
         raise InputError(f"{name}: not a readable OpenCRG file ({reason})") from None
     v_lo, v_hi = float(np.min(road.v)), float(np.max(road.v))
     if not v_lo <= v <= v_hi:
-        raise InputError(f"--crg-v = {v:g} m: outside the road in {name}, whose lateral "
+        raise InputError(f"crg_v = {v:g} m: outside the road in {name}, whose lateral "
                          f"positions run from {v_lo:g} to {v_hi:g} m")
     u, z = (np.asarray(a, np.float64) for a in road.long_section(v=v))
 

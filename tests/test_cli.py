@@ -160,3 +160,24 @@ def test_unwritable_out_is_refused_before_computing(tmp_path, capsys):
     blocker.write_text("x")
     code, _, err = run(capsys, "simulate", "--out", str(blocker / "sub"))
     assert code == 2 and len(err.strip().splitlines()) == 1
+
+
+def test_every_setting_of_the_schema_is_a_flag_of_some_command():
+    # The flags are derived from the schema: a new setting (as tyre_damping was) cannot be
+    # forgotten on the command line. Booleans have flags of their own (--x64, --constrained,
+    # --no-polish), spelled by hand.
+    from qcm_jax.cli import _args
+    from qcm_jax.scenario import SCHEMA
+
+    tables = (_args._SCENARIO_FLAGS + _args._SINGLE_ROAD + _args._DESIGN + _args._SWEEP_AXES
+              + _args._OPTIMIZE)
+    covered = {(section, key) for _, section, key, _, _ in tables}
+    missing = [(s, k) for s, fields in SCHEMA.items() for k, f in fields.items()
+               if f.kind != "bool" and (s, k) not in covered]
+    assert not missing
+    from qcm_jax.cli import build_parser
+
+    parser = build_parser()
+    text = " ".join(action.help or "" for sub in parser._subparsers._group_actions
+                    for p in sub.choices.values() for action in p._actions)
+    assert "tyre damping c_p" in text

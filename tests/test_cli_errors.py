@@ -74,8 +74,10 @@ def test_input_error_classes():
     from qcm_jax.cli._args import UsageError
 
     assert issubclass(UsageError, InputError)
-    assert not issubclass(OutputError, InputError)  # the files' own; the CLI lists it too
-    assert OutputError in cli._INPUT_ERRORS and CheckpointError in cli._INPUT_ERRORS
+    # An unusable output folder is bad input, and stays an OutputError through input_errors()
+    # blocks (the CLI words it with --out/--force).
+    assert issubclass(OutputError, InputError)
+    assert CheckpointError in cli._INPUT_ERRORS
 
 
 def _zdt(bug):

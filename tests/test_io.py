@@ -291,8 +291,9 @@ def test_non_empty_folder_needs_force(tmp_path):
     for fn in (check_out_dir, prepare_out_dir):
         with pytest.raises(OutputExistsError) as info:
             fn(tmp_path)
+        # The library names its parameters (the CLI says --out/--force: test_cli_bad_input).
         assert str(info.value) == (
-            f"--out {tmp_path}: folder exists and is not empty (use --force to overwrite)"
+            f"out = {tmp_path}: folder exists and is not empty (force=True overwrites it)"
         )
         assert fn(tmp_path, force=True) == tmp_path
     assert (tmp_path / "old.csv").read_text() == "x"  # force deletes nothing

@@ -116,7 +116,7 @@ def test_cli_refusals(tmp_path, capsys):
                    capsys, "--road-file", "|H(f)|")
     assert not (tmp_path / "H.png").exists()
     assert_refused(["simulate", "--road-file", str(good), "--crg-v", "0.5"], capsys,
-                   "--crg-v", ".crg")
+                   "crg_v", ".crg")
     assert_refused(["reproduce", "--road-file", str(good), "--out", str(tmp_path / "r")],
                    capsys, "reproduce")
     assert not (tmp_path / "r").exists()
@@ -197,7 +197,7 @@ def test_crg_long_section_centre_and_offset(tmp_path, capsys):
         np.testing.assert_allclose(p.h - p.h[0], surface(p.x, v) - surface(p.x[0], v),
                                    atol=1e-6)
         assert p.length == pytest.approx(60.0)
-    assert_refused(["simulate", "--road-file", str(path), "--crg-v", "9"], capsys, "--crg-v",
+    assert_refused(["simulate", "--road-file", str(path), "--crg-v", "9"], capsys, "crg_v",
                    "outside")
     bad = write(tmp_path, "garbage\n", "bad.crg")
     assert_refused(["simulate", "--road-file", str(bad)], capsys, "bad.crg", "OpenCRG")

@@ -17,7 +17,7 @@ import traceback
 
 from qcm_jax import native
 from qcm_jax.checkpoints import CheckpointError
-from qcm_jax.files import OutputError
+from qcm_jax.files import OutputError, OutputExistsError
 from qcm_jax.metadata import project_version
 from qcm_jax.errors import InputError
 from qcm_jax.cli._args import (
@@ -49,10 +49,19 @@ from qcm_jax.cli._commands import (
 __all__ = ["main", "build_parser"]
 
 ENV_DEBUG = "QCM_JAX_DEBUG"
-# The user's mistakes: one line, exit 2. OutputError and CheckpointError are ValueErrors of their
-# own (an output folder that cannot be used, a corrupt checkpoint), both about what the user
+# The user's mistakes: one line, exit 2. An unusable output folder (files.OutputError) is an
+# InputError; a corrupt checkpoint (CheckpointError) a ValueError of its own, about what the user
 # pointed us at.
-_INPUT_ERRORS = (InputError, OutputError, CheckpointError)
+_INPUT_ERRORS = (InputError, CheckpointError)
+
+
+def _in_flags(exc: Exception) -> str:
+    """The message of a bad input, in the command line's words where the library names a
+    parameter (an output folder: ``--out`` and ``--force``)."""
+    if isinstance(exc, OutputError) and exc.parameter == "out":
+        hint = " (use --force to overwrite)" if isinstance(exc, OutputExistsError) else ""
+        return f"--out {exc.path}: {exc.reason}{hint}"
+    return str(exc)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -165,7 +174,7 @@ def main(argv=None) -> int:
             _compilation_cache()
         return int(args.handler(args) or 0)
     except _INPUT_ERRORS as exc:  # bad input of any kind: one line, exit 2
-        message = " ".join(str(exc).split())
+        message = " ".join(_in_flags(exc).split())
         print(f"{PROG}: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

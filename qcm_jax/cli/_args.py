@@ -33,67 +33,48 @@ class _Parser(argparse.ArgumentParser):
 
 # flag, section, key, kind, hint. The help a flag prints is its setting's (the schema's one
 # line with units, qcm_jax.scenario.SCHEMA), the hint (how to write it on a command line) and
-# the setting's default: each said once, where the setting is defined. Kinds: "scalar", "list"
-# (numbers: 1 2 3 | 1,2,3 | start:stop:count), "strings" (words), "repeat" (words, repeatable).
+# the setting's default: each said once, where the setting is defined. The flags themselves are
+# derived from the schema too (:func:`_flags`): a new setting is a new flag. Kinds: "scalar",
+# "list" (numbers: 1 2 3 | 1,2,3 | start:stop:count), "strings" (words), "repeat" (words,
+# repeatable).
 _LIST = "; 1 2 | 1,2 | start:stop:count"
-_SCENARIO_FLAGS = [
-    ("--sprung-mass", "vehicle", "sprung_mass", "scalar", ""),
-    ("--unsprung-mass", "vehicle", "unsprung_mass", "scalar", ""),
-    ("--tyre-stiffness", "vehicle", "tyre_stiffness", "scalar", ""),
-    ("--tyre-damping", "vehicle", "tyre_damping", "scalar", ""),
-    ("--g", "vehicle", "g", "scalar", ""),
-    ("--static-force", "vehicle", "static_force", "scalar", ""),
-    ("--length", "road", "length", "scalar", ""),
-    ("--n-max", "road", "n_max", "scalar", ""),
-    ("--n0", "road", "n0", "scalar", ""),
-    ("--waviness", "road", "waviness", "scalar", ""),
-    ("--road-file", "road", "file", "scalar", ""),
-    ("--crg-v", "road", "crg_v", "scalar", ""),
-    ("--dt", "simulation", "dt", "scalar", ""),
-    ("--method", "simulation", "method", "scalar", ""),
-    ("--hold", "simulation", "hold", "scalar", ""),
-    ("--transient", "simulation", "transient", "scalar", ""),
-    ("--settle-time", "simulation", "settle_time", "scalar", ""),
-    ("--seed", "simulation", "seed", "scalar", ""),
-    ("--seeds", "simulation", "seeds", "scalar", ""),
-    ("--comfort", "simulation", "comfort", "scalar", ""),
-]
-_SINGLE_ROAD = [
-    ("--road-k", "road", "k", "scalar", ""),
-    ("--iso-class", "road", "iso_class", "scalar", ""),
-    ("--speed", "simulation", "speed", "scalar", ""),
-]
-_DESIGN = [
-    ("--fn", "design", "fn", "list", _LIST),
-    ("--xi", "design", "xi", "list", _LIST),
-    ("--ks", "design", "ks", "list", _LIST),
-    ("--bs", "design", "bs", "list", _LIST),
-]
-_SWEEP_AXES = [
-    ("--fn", "sweep", "fn", "list", _LIST),
-    ("--xi", "sweep", "xi", "list", _LIST),
-    ("--speed", "sweep", "speed", "list", _LIST),
-    ("--road-k", "sweep", "road_k", "list", _LIST),
-]
-_OPTIMIZE = [
-    ("--pop", "optimize", "pop", "scalar", ""),
-    ("--generations", "optimize", "generations", "scalar", ""),
-    ("--ga-seed", "optimize", "ga_seed", "scalar", ""),
-    ("--fn-min", "optimize", "fn_min", "scalar", ""),
-    ("--fn-max", "optimize", "fn_max", "scalar", ""),
-    ("--xi-min", "optimize", "xi_min", "scalar", ""),
-    ("--xi-max", "optimize", "xi_max", "scalar", ""),
-    ("--statistic", "optimize", "statistic", "scalar", ""),
-    ("--quantile", "optimize", "quantile", "scalar", ""),
-    ("--checkpoint-every", "optimize", "checkpoint_every", "scalar", ""),
-    ("--grid-fn", "optimize", "grid_fn", "scalar", ""),
-    ("--grid-xi", "optimize", "grid_xi", "scalar", ""),
-    ("--vary", "optimize", "vary", "strings",
-     "; e.g. --ks 16000 --vary bs=100:5000 (what is not varied: --fn/--xi/--ks/--bs)"),
-    ("--objectives", "optimize", "objectives", "strings", ""),
-    ("--constraint", "optimize", "constraints", "repeat", "; repeatable"),
-    ("--load", "optimize", "load", "repeat", "; repeatable"),
-]
+
+
+def _flags(section: str, *, skip: tuple = (), only: tuple | None = None, names=None,
+           hints=None, repeat: tuple = ()) -> list[tuple]:
+    """The flags of the settings of ``section`` (schema order): ``--`` and the key with dashes
+    (``tyre_damping`` → ``--tyre-damping``) unless ``names`` gives another; the kind from the
+    field's type (numbers lists: "list"; word lists: "strings", or "repeat" for ``repeat``).
+    ``skip``: keys with flags of their own (booleans, --x64), or in another table."""
+    from qcm_jax import scenario
+
+    out = []
+    for key, field in scenario.SCHEMA[section].items():
+        if key in skip or (only is not None and key not in only) or field.kind == "bool":
+            continue
+        if field.kind in ("float_list", "int_list"):
+            kind, hint = "list", _LIST
+        elif field.kind == "str_list":
+            kind, hint = ("repeat", "; repeatable") if key in repeat else ("strings", "")
+        else:
+            kind, hint = "scalar", ""
+        flag = (names or {}).get(key, "--" + key.replace("_", "-"))
+        out.append((flag, section, key, kind, hint + (hints or {}).get(key, "")))
+    return out
+
+
+_ROAD_NAMES = {"k": "--road-k", "file": "--road-file"}
+_SCENARIO_FLAGS = (_flags("vehicle")
+                   + _flags("road", skip=("k", "iso_class"), names=_ROAD_NAMES)
+                   + _flags("simulation", skip=("speed",)))
+_SINGLE_ROAD = (_flags("road", only=("k", "iso_class"), names=_ROAD_NAMES)
+                + _flags("simulation", only=("speed",)))
+_DESIGN = _flags("design")
+_SWEEP_AXES = _flags("sweep")
+_OPTIMIZE = _flags("optimize", names={"constraints": "--constraint"},
+                   repeat=("constraints", "load"), hints={
+                       "vary": "; e.g. --ks 16000 --vary bs=100:5000 (what is not varied: "
+                               "--fn/--xi/--ks/--bs)"})
 
 
 def _flag_help(section: str, key: str, hint: str) -> str:
