@@ -305,6 +305,30 @@ def test_three_objectives_with_a_constraint_reach_pymoo(mutation):
     assert np.all(np.asarray(problem.constraints(jnp.asarray(result.x))) <= 0)
 
 
+def test_three_objective_history_is_each_generations_hypervolume():
+    """With 3 objectives the history's hypervolume (the compiled step leaves it NaN; `minimize`
+    fills it in on the host) is moocore's of each generation's feasible points at the run's
+    reference point; callbacks and the final state carry the same values, and a run without a
+    callback records the same history."""
+    problem = problems.SUITE["c2dtlz2"]
+    states = []
+    run = dict(n_generations=40, constraints=problem.constraints, seed=3)
+    result = nsga2.minimize(problem.objective, problem.lower, problem.upper,
+                            callback=lambda g, s: states.append(s), **run)
+    ref = np.asarray(result.state.ref_point, np.float64)
+    expected = []
+    for s in states:
+        feasible = np.asarray(s.f, np.float64)[np.asarray(s.violation) <= 0]
+        expected.append(moocore.hypervolume(feasible, ref=ref) if len(feasible) else 0.0)
+    history = result.history.hypervolume
+    assert history.shape == (40,) and np.all(np.isfinite(history)) and history[-1] > 0
+    np.testing.assert_allclose(history, expected, rtol=1e-6)  # stored in float32
+    np.testing.assert_array_equal([s.hypervolume for s in states], history)
+    assert float(result.state.hypervolume) == history[-1]
+    plain = nsga2.minimize(problem.objective, problem.lower, problem.upper, **run)
+    np.testing.assert_array_equal(plain.history.hypervolume, history)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", list(problems.SUITE))
 def test_suite_default_reaches_pymoo(name):

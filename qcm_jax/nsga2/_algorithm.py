@@ -39,15 +39,25 @@ __all__ = [
 ]
 
 MUTATIONS = ("polynomial", "gaussian_one_fifth", "gaussian_self_adaptive", "mixed")
-# Chosen on the whole peer suite (benchmarks/README.md, `bench_nsga2.py --suite`): "mixed"
-# reaches >= 100 % of pymoo's mean hypervolume on all 13 problems and no seed falls below
-# 97.9 % of it; "gaussian_one_fifth" alone lost DTLZ3 (a seed stuck on a local front) and
+# Chosen on the whole peer suite (benchmarks/README.md, `bench_nsga2.py --suite`, 20 seeds):
+# "mixed" reaches >= 99 % of pymoo's mean hypervolume on all 14 problems and no seed falls
+# below 97 % of it; "gaussian_one_fifth" alone lost DTLZ3 (a seed stuck on a local front) and
 # "gaussian_self_adaptive" ZDT4. pymoo's own default is "polynomial".
 DEFAULT_MUTATION = "mixed"
-# In "mixed" the Gaussian explores and PM refines, so the Gaussian's step never falls below
-# 5 % of the range: with the one-fifth rule's 1e-5 floor, 1 ZDT4 seed in 20 (2 in 20 for
-# "gaussian_one_fifth") shrank its step and stayed on a local front at 79 % of pymoo's HV.
-MIXED_SIGMA_MIN = 0.05
+# "mixed": a quarter of the mutated offspring get evosax's Gaussian (two bits of the
+# offspring's word, both set), the rest PM. The Gaussian's standard deviation is MIXED_SPREAD
+# times the parents' standard deviation of each variable: large along the variables the
+# population still spreads over (the position on a front), small along those it has converged
+# on, so it refines where PM's range-scaled steps rarely do (DTLZ3's last 1e-4 of its distance
+# variables), and shrinks only as the population itself contracts. A larger share of it, or
+# steps smaller than the spread, converges faster into whatever basin the population is in,
+# and DTLZ1 seeds then stay on a local front: with a half share, 1 in 20 at 1 spread and 1 in
+# 40 at 2; with a one-fifth-rule step spread over 16 octaves below it, 2 in 40. The
+# one-fifth-rule Gaussian that "mixed" used before (half the offspring, step >= 5 % of the
+# range) left DTLZ3's distance variables unrefined (a seed at 96.8 % of pymoo's mean) and a
+# held-out DTLZ1 seed at 90.6 %.
+MIXED_GAUSSIAN_SHARE_BITS = 0b11
+MIXED_SPREAD = 2.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,9 +68,10 @@ class Options:
         mutation: one of `MUTATIONS`: "polynomial" (pymoo's PM), "gaussian_one_fifth"
             (evosax's Gaussian, one global step by the one-fifth rule),
             "gaussian_self_adaptive" (per-individual log-normal step), "mixed" (the default:
-            each offspring mutated by one of PM and the one-fifth Gaussian, half each, the
-            Gaussian's step kept >= MIXED_SIGMA_MIN; the Gaussian's exploration on ZDT,
-            PM's local steps on the multimodal ZDT4 and DTLZ1/3).
+            each mutated offspring gets PM (3/4) or evosax's Gaussian (1/4) with a standard
+            deviation of MIXED_SPREAD times the parents' standard deviation of each variable;
+            PM's range-scaled steps explore as pymoo's, the Gaussian refines the variables the
+            population has converged on).
         pareto_fraction: None for plain NSGA-II, or p in (0, 1] for controlled elitism
             (at most the fraction p of the population on the first front; MATLAB uses 0.35).
         crossover_prob: probability that a mating uses SBX (pymoo: 0.9).
@@ -109,13 +120,16 @@ class State(NamedTuple):
         violation: (pop,) sum of positive constraint values (0 = feasible).
         rank: (pop,) int32 front index (0 = best).
         crowding: (pop,) crowding distance within the front.
-        sigma: (pop,) Gaussian mutation step as a fraction of the range (unused by PM).
+        sigma: (pop,) Gaussian mutation step as a fraction of the range (used by the
+            "gaussian_*" mutations only; "mixed" scales its Gaussian by the population).
         key: (2,) uint32 raw PRNG key data.
         generation: () int32, generations done.
         lower, upper: (n_var,) bounds.
         ref_point: (n_obj,) hypervolume reference point, fixed for the run.
         hypervolume, n_fronts, spread: () indicators of this population (hypervolume of the
-            feasible points against `ref_point`; NaN unless n_obj == 2).
+            feasible points against `ref_point`: exact, under jit, for 2 objectives; for more,
+            the compiled step leaves NaN and `minimize` fills it in on the host, in float64
+            by `nsga2.hypervolume`, in every state it returns or passes to a callback).
     """
 
     x: jax.Array
@@ -135,7 +149,8 @@ class State(NamedTuple):
 
 
 class History(NamedTuple):
-    """Indicators after each generation run by one `minimize` call, (n_run,) numpy arrays."""
+    """Indicators after each generation run by one `minimize` call, (n_run,) numpy arrays
+    (the hypervolume exact for any number of objectives; see `State`)."""
 
     generation: np.ndarray
     hypervolume: np.ndarray
@@ -322,15 +337,19 @@ def _breed(state, bits, noise, key_sigma, options):
             prob_var=options.mutation_prob,
         )
     if options.mutation != "polynomial":
+        sigma_mutation, scale = sigma_children, None
+        if options.mutation == "mixed":
+            sigma_mutation = jnp.full_like(sigma_children, MIXED_SPREAD)
+            scale = jnp.std(state.x, axis=0)  # (n_var,) the parents' spread
         gaussian = gaussian_from_bits(
-            noise, bits_mutate, crossed, sigma_children, state.lower, state.upper,
-            prob_var=options.mutation_prob,
+            noise, bits_mutate, crossed, sigma_mutation, state.lower, state.upper,
+            prob_var=options.mutation_prob, scale=scale,
         )
     if options.mutation == "polynomial":
         children = polynomial
     elif options.mutation == "mixed":
-        # Bit 0 of the offspring's word (`uniform_from_bits` reads bits 8-31) picks the kind.
-        use_gaussian = (bits_individual & 1) == 1
+        # Bits 0-1 of the offspring's word (`uniform_from_bits` reads bits 8-31) pick the kind.
+        use_gaussian = (bits_individual & MIXED_GAUSSIAN_SHARE_BITS) == MIXED_GAUSSIAN_SHARE_BITS
         children = jnp.where(use_gaussian[:, None], gaussian, polynomial)
     else:
         children = gaussian
@@ -442,10 +461,9 @@ def _step(state, args, draws: _Draws, *, objective, constraints, options):
     keep = survivors(rank, crowding, pop_size, options.pareto_fraction, eligible, bits_ties)
 
     sigma = sigma_all[keep]
-    if options.mutation in ("gaussian_one_fifth", "mixed"):
+    if options.mutation == "gaussian_one_fifth":
         success_rate = jnp.mean(keep >= pop_size, dtype=sigma.dtype)
-        floor = MIXED_SIGMA_MIN if options.mutation == "mixed" else 1e-5
-        sigma = jnp.where(first, sigma, one_fifth_rule(sigma, success_rate, sigma_min=floor))
+        sigma = jnp.where(first, sigma, one_fifth_rule(sigma, success_rate))
     x, f, violation = x_all[keep], f_all[keep], violation_all[keep]
     rank, crowding = rank[keep], crowding[keep]
     hv, n_fronts, spr = _indicators(f, violation, rank, ref_point)

@@ -103,11 +103,38 @@ def _area_2d(f: np.ndarray, ref: np.ndarray) -> float:
     return float(np.sum((ref[0] - f[:, 0]) * (previous - staircase)))
 
 
+def _volume_3d(f: np.ndarray, ref: np.ndarray) -> float:
+    """Volume dominated by (n, 3) points that all lie strictly below `ref` (3,), in O(n^2).
+
+    HSO's slices along f3 (below) computed at once: with the points ranked by f1 (columns) and
+    by f3 (rows), Y[k, i] holds f2 of the point of f3-rank k and f1-rank i (+inf elsewhere). Its
+    running minimum down the rows and then along the columns, M[k, i], is the staircase height
+    of the slice that holds the k + 1 lowest points in f3, over the f1 interval after the
+    i-th f1 value; the slice's area is sum_i width_i (ref2 - M[k, i]), its thickness the gap
+    to the next f3. One (n, n) array: ~0.1 ms for 100 points, ~20 ms for 1,000.
+    """
+    n = len(f)
+    by_f1 = np.argsort(f[:, 0], kind="stable")
+    by_f3 = np.argsort(f[:, 2], kind="stable")
+    rank_f1 = np.empty(n, np.intp)
+    rank_f1[by_f1] = np.arange(n)
+    staircase = np.full((n, n), np.inf)
+    staircase[np.arange(n), rank_f1[by_f3]] = f[by_f3, 1]
+    np.minimum.accumulate(staircase, axis=0, out=staircase)
+    np.minimum.accumulate(staircase, axis=1, out=staircase)
+    widths = np.diff(np.append(f[by_f1, 0], ref[0]))
+    heights = np.diff(np.append(f[by_f3, 2], ref[2]))
+    areas = (ref[1] - np.minimum(staircase, ref[1])) @ widths  # +inf (no point yet): 0
+    return float(areas @ heights)
+
+
 def _slices(f: np.ndarray, ref: np.ndarray) -> float:
     """Hypervolume by slicing the last objective (HSO, While et al. 2006): between consecutive
     values of f_m, the points at or below the slice span a constant (m-1)-D volume."""
     if f.shape[1] == 2:
         return _area_2d(f, ref)
+    if f.shape[1] == 3:
+        return _volume_3d(f, ref)
     f = f[np.argsort(f[:, -1], kind="stable")]
     heights = np.diff(np.append(f[:, -1], ref[-1]))
     volume = 0.0

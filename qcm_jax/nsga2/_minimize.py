@@ -6,7 +6,9 @@ generation's state, after each chunk (so a progress bar moves in steps of 16); i
 checkpoints and stop the run after any generation. One compiled function serves every way of
 driving a run, so results do not depend on the callback, the chunking or resuming, and the
 objective is compiled once per (objective, constraints, options, shapes). Python dispatch
-per generation was a third of a pop-100 ZDT generation; chunks remove it.
+per generation was a third of a pop-100 ZDT generation; chunks remove it. With three or more
+objectives the per-generation hypervolume is computed here, on the host, after each chunk
+(`_with_hypervolume`); with two it is computed in the compiled step.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from ._algorithm import (
     _blank_state,
     _record,
 )
+from ._indicators import hypervolume
 
 __all__ = ["minimize", "state_to_arrays", "state_from_arrays", "final_front", "DEFAULT_MUTATION"]
 
@@ -65,6 +68,20 @@ def final_front(state: State) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     x, f, violation = x[first], f[first], violation[first]
     order = np.lexsort(f.T[::-1])
     return x[order], f[order], violation[order]
+
+
+def _with_hypervolume(stacked: State, n_active: int) -> State:
+    """A chunk's stacked states with `hypervolume` filled in on the host (three or more
+    objectives, which the compiled step leaves NaN): `hypervolume` in float64 of each state's
+    feasible rows against its ref_point, stored in the state's dtype. ~0.1 ms a generation at
+    pop 100 and 3 objectives, ~20 ms at pop 1,000 (`_indicators._volume_3d`)."""
+    f, violation, ref = (np.asarray(a) for a in (stacked.f, stacked.violation, stacked.ref_point))
+    hv = np.asarray(stacked.hypervolume).copy()
+    for i in range(n_active):
+        if np.all(np.isfinite(ref[i])):  # not when no initial row had finite objectives
+            feasible = violation[i] <= 0  # NaN violation: not feasible; NaN f rows add nothing
+            hv[i] = hypervolume(f[i][feasible], ref[i])
+    return stacked._replace(hypervolume=hv)
 
 
 def _check_int(name, value, minimum):
@@ -220,12 +237,13 @@ def minimize(
         seed: non-negative integer; the same seed gives bit-identical results.
         constraints: optional `constraints(x, *args)` -> (pop_size, n_con), feasible where
             every g <= 0; handled feasibility-first on the sum of positive g.
-        mutation: "mixed" (default: each offspring gets pymoo's PM or evosax's Gaussian with
-            the one-fifth-rule step, >= 5 % of the range, half each; chosen on the peer suite of
-            benchmarks/README.md), "polynomial" (pymoo's PM, eta = mutation_eta: with the
-            other defaults, pymoo's NSGA-II), "gaussian_one_fifth" (evosax Gaussian, global
-            step by the one-fifth rule) or "gaussian_self_adaptive" (evosax Gaussian,
-            per-individual log-normal self-adapted step).
+        mutation: "mixed" (default: each mutated offspring gets pymoo's PM, 3 in 4, or
+            evosax's Gaussian with twice the parents' standard deviation of each variable as
+            its step; chosen on the peer suite of benchmarks/README.md), "polynomial"
+            (pymoo's PM, eta = mutation_eta: with the other defaults, pymoo's NSGA-II),
+            "gaussian_one_fifth" (evosax Gaussian, global step by the one-fifth rule) or
+            "gaussian_self_adaptive" (evosax Gaussian, per-individual log-normal self-adapted
+            step).
         pareto_fraction: None for plain NSGA-II, or p in (0, 1] for controlled elitism.
         ref_point: (n_obj,) hypervolume reference point for `history`, fixed over the run;
             None: nadir of the initial population plus 10 % of its nadir - ideal range.
@@ -290,6 +308,10 @@ def minimize(
     while start < n_generations and not stopped:
         n_active = min(CHUNK, n_generations - start)
         last, stacked = _advance(state, n_active, args, **statics)
+        if n_obj > 2:
+            stacked = _with_hypervolume(stacked, n_active)
+            # The padded steps repeat the last active one, which is the chunk's last state.
+            last = last._replace(hypervolume=jnp.asarray(stacked.hypervolume[n_active - 1]))
         state = last
         if callback is None:
             chunk_records = [np.asarray(r)[:n_active] for r in _record(stacked)]

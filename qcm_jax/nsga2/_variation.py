@@ -178,15 +178,18 @@ def gaussian_mutation(
     upper: jax.Array,
     *,
     prob_var: float | None = None,
+    scale: jax.Array | None = None,
 ) -> jax.Array:
-    """evosax's Gaussian mutation with std = sigma * (upper - lower), then clipped.
+    """evosax's Gaussian mutation with std = sigma * scale (default: upper - lower), clipped.
 
     Args:
         key: PRNG key.
         x: (pop, n_var) solutions.
-        sigma: (pop,) step size of each individual, as a fraction of each variable's range.
+        sigma: (pop,) step size of each individual, in units of `scale`.
         lower, upper: (n_var,) bounds.
         prob_var: probability of mutating each variable; None: min(0.5, 1 / n_var), as PM.
+        scale: (n_var,) unit of each variable's step, in its own units; None: its range
+            (NSGA-II's "mixed" passes the population's standard deviation of each variable).
 
     Returns:
         (pop, n_var) mutated solutions, clipped to the bounds.
@@ -194,7 +197,8 @@ def gaussian_mutation(
     key_mask, key_normal = jax.random.split(key)
     bits = jax.random.bits(key_mask, x.shape, jnp.uint32)
     noise = gaussian_noise(key_normal, x.shape)
-    return gaussian_from_bits(noise, bits, x, sigma, lower, upper, prob_var=prob_var)
+    return gaussian_from_bits(noise, bits, x, sigma, lower, upper, prob_var=prob_var,
+                              scale=scale)
 
 
 def gaussian_noise(key: jax.Array, shape) -> jax.Array:
@@ -209,11 +213,13 @@ def gaussian_noise(key: jax.Array, shape) -> jax.Array:
     return evosax_gaussian_mutation(key, jnp.zeros(shape, jnp.result_type(float)), 1.0)
 
 
-def gaussian_from_bits(noise, bits, x, sigma, lower, upper, *, prob_var):
-    """`gaussian_mutation` from pre-drawn N(0, 1) noise and (pop, n_var) uint32 mask bits."""
+def gaussian_from_bits(noise, bits, x, sigma, lower, upper, *, prob_var, scale=None):
+    """`gaussian_mutation` from pre-drawn N(0, 1) noise and (pop, n_var) uint32 mask bits;
+    `scale` (n_var,) replaces the range upper - lower as the unit of sigma."""
     prob_var = _default_prob_var(x.shape[1], prob_var)
     mutate = uniform_from_bits(bits, x.dtype) < prob_var
-    std = jnp.where(mutate, sigma[:, None] * (upper - lower), 0.0)
+    scale = upper - lower if scale is None else scale
+    std = jnp.where(mutate, sigma[:, None] * scale, 0.0)
     mutated = (x + std * noise).astype(x.dtype)  # evosax: x + std * normal
     return jnp.clip(mutated, lower, upper)
 
