@@ -35,7 +35,7 @@ import time
 import numpy as np
 
 import qcm_jax as q
-from qcm_jax import criteria, files, plots
+from qcm_jax import compilation_cache, criteria, files, plots
 from qcm_jax.serialize import write_json
 from qcm_jax.csv_writer import write_csv
 from qcm_jax.sweep import summarize, summary_columns
@@ -142,4 +142,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    compilation_cache.enable()  # as the CLI: a second run loads its programs from disk
     sys.exit(main())

@@ -45,7 +45,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 import qcm_jax as q
-from qcm_jax import criteria, descriptors, files, plots, profiles
+from qcm_jax import compilation_cache, criteria, descriptors, files, plots, profiles
 from qcm_jax.csv_writer import write_csv
 from qcm_jax.serialize import write_json
 
@@ -221,4 +221,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    compilation_cache.enable()  # as the CLI: a second run loads its programs from disk
     sys.exit(main())

@@ -41,7 +41,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 import qcm_jax as q
-from qcm_jax import criteria, files
+from qcm_jax import compilation_cache, criteria, files
 from qcm_jax.csv_writer import write_csv
 from qcm_jax.serialize import write_json
 
@@ -162,4 +162,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    compilation_cache.enable()  # as the CLI: a second run loads its programs from disk
     sys.exit(main())

@@ -50,7 +50,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 import qcm_jax as q
-from qcm_jax import cases, criteria, design, files, optimize, plots, study
+from qcm_jax import cases, compilation_cache, criteria, design, files, optimize, plots, study
 from qcm_jax.csv_writer import write_csv
 from qcm_jax.serialize import write_json
 
@@ -209,4 +209,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    compilation_cache.enable()  # as the CLI: a second run loads its programs from disk
     sys.exit(main())

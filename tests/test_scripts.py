@@ -154,13 +154,19 @@ def test_measured_road(tmp_path, monkeypatch):
 
 
 def test_a_script_runs_as_its_own_process(tmp_path):
+    # As a program a script turns JAX's persistent compilation cache on, as the CLI does (its
+    # programs land in $QCM_JAX_CACHE_DIR, here a folder of the test's own).
+    cache = tmp_path / "xla"
     env = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST")}
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    env["QCM_JAX_CACHE_DIR"] = str(cache)
     done = subprocess.run([sys.executable, str(SCRIPTS / "monte_carlo_roads.py"), "--quick",
                            "--roads", "16", "--out", str(tmp_path)], cwd=tmp_path, env=env,
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     assert "Monte Carlo: 16 roads" in done.stdout
     assert len(_rows(tmp_path / "roads.csv")) == 16
+    assert any(cache.iterdir())
 
 
 def test_the_package_leaves_the_scripts_out():

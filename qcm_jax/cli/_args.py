@@ -5,16 +5,15 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import warnings
 from pathlib import Path
 
 import numpy as np
 
+from qcm_jax.compilation_cache import DEFAULT_MAX_MB as CACHE_MAX_MB  # the cache's bound
 from qcm_jax.errors import InputError, input_errors
 from qcm_jax.types import ISO_CLASSES
 
 PROG = "qcm-jax"
-CACHE_MAX_MB = 1024  # the persistent XLA cache's bound (QCM_JAX_CACHE_MAX_MB)
 
 
 class UsageError(InputError):
@@ -299,43 +298,14 @@ def _setup_runtime(args) -> None:
 
 
 def _compilation_cache() -> None:
-    """Persistent XLA compilation cache, so a second cold start skips compiling.
+    """JAX's persistent compilation cache (:func:`qcm_jax.compilation_cache.enable`), so a
+    second cold start skips compiling; a bad ``QCM_JAX_CACHE_MAX_MB`` is a usage error."""
+    from qcm_jax import compilation_cache
 
-    ``QCM_JAX_CACHE_DIR`` (default ``~/.cache/qcm_jax/xla``; ``off`` disables it); JAX's own
-    ``JAX_COMPILATION_CACHE_DIR`` wins when set. The folder is bounded: JAX evicts the least
-    recently used entries beyond ``QCM_JAX_CACHE_MAX_MB`` (default 1024 MB).
-    """
-    import jax
-
-    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
-        return
-    where = os.environ.get("QCM_JAX_CACHE_DIR", str(Path.home() / ".cache" / "qcm_jax" / "xla"))
-    if where.lower() in ("", "off", "0", "none"):
-        return
     try:
-        Path(where).mkdir(parents=True, exist_ok=True)
-    except OSError:
-        return  # an unwritable home is no reason to fail; run without the cache
-    # A cache entry that cannot be written (another process evicting the same folder at the
-    # same moment) costs a recompilation next time, nothing more: not a line on stderr.
-    warnings.filterwarnings("ignore", message="Error writing persistent compilation cache")
-    warnings.filterwarnings("ignore", message="Error reading persistent compilation cache")
-    jax.config.update("jax_compilation_cache_dir", where)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    jax.config.update("jax_compilation_cache_max_size", _cache_max_bytes())
-
-
-def _cache_max_bytes() -> int:
-    """``QCM_JAX_CACHE_MAX_MB`` (default 1024) in bytes, checked (one line naming it)."""
-    text = os.environ.get("QCM_JAX_CACHE_MAX_MB", "").strip() or str(CACHE_MAX_MB)
-    try:
-        megabytes = float(text)
-    except ValueError:
-        megabytes = -1.0
-    if not (math.isfinite(megabytes) and megabytes > 0):
-        raise UsageError(f"QCM_JAX_CACHE_MAX_MB = {text!r}: expected a size in MB > 0")
-    return int(megabytes * 2**20)
+        compilation_cache.enable()
+    except InputError as err:
+        raise UsageError(str(err)) from None
 
 
 def _writer() -> bool:
