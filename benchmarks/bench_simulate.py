@@ -17,6 +17,7 @@ Measured, in one run:
 * ``scipy.signal.lsim``, one simulation at a time (the paper's method), time per simulation
   extrapolated to the batch; a vectorized numpy loop over time (float32 and float64, FOH by
   ``scipy.linalg.expm``); ``simulate(..., method="spectral")`` on the same designs.
+* ``simulate`` with a tyre damper (c_p = 300 N·s/m) beside the same batch without one.
 * ``qcm-jax simulate`` of one design from a cold process, with and without a persistent
   compilation cache; the paper's Figs. 6–7 grid (201 × 5 designs × 32 seeds).
 
@@ -101,6 +102,31 @@ def run_throughput(sc, batches, repeats: int, peak_gflops: float, max_batch: int
               f"{t.compile_s:6.2f} s, {sims / t.best_s:10.4g} sim/s, {gflops:6.2f} GFLOP/s",
               flush=True)
     return rows
+
+
+def run_tyre_damper(sc, n: int, repeats: int, c_p: float = 300.0):
+    """The tyre damper's cost: ``simulate`` of the same ``n`` simulations with c_p = 0 (the
+    paper's tyre: the kernel skips the damper's terms) and c_p > 0, timed alternately in this
+    process; the ratio is the cost of the damped path (one more FMA and a lookahead sample per
+    step for F_dyn)."""
+    from qcm_jax.simulate import simulate
+
+    n_seeds, n_designs = C.design_split(n)
+    k_s, b_s = C.designs(n_designs)
+    seeds = np.arange(n_seeds)
+    damped = sc._replace(vehicle=sc.vehicle._replace(tyre_damping=float(c_p)))
+    best = {"undamped": [], "damped": []}
+    for _ in range(max(1, repeats)):
+        for name, scen in (("undamped", sc), ("damped", damped)):
+            best[name].append(C.time_call(lambda: simulate(scen, k_s, b_s, seeds), 1).best_s)
+    row = {"n_simulations": n_seeds * n_designs, "tyre_damping": float(c_p),
+           "undamped_best_s": min(best["undamped"]), "damped_best_s": min(best["damped"]),
+           "times_s": best}
+    row["damped_over_undamped"] = row["damped_best_s"] / row["undamped_best_s"]
+    print(f"  tyre damper  N = {row['n_simulations']:>7,}: c_p = 0 {row['undamped_best_s']:.4f} s,"
+          f" c_p = {c_p:g} {row['damped_best_s']:.4f} s, ratio "
+          f"{row['damped_over_undamped']:.3f}", flush=True)
+    return row
 
 
 def run_kernel_only(sc, batches, repeats: int, peak_gflops: float):
@@ -442,6 +468,11 @@ def tables(res: dict) -> str:
             ["N", f"simulate, {res['scenario']['kernel']} sim/s", "simulate, lax.scan sim/s",
              "ratio", "GFLOP/s (% peak)", "lax.scan GFLOP/s (% peak)",
              "kernel alone GFLOP/s (% peak)"], rows))
+    if res.get("tyre_damper"):
+        d = res["tyre_damper"]
+        out.append(C.table(["tyre damper (simulate)", "c_p = 0 s", "c_p > 0 s", "ratio"], [[
+            f"N = {d['n_simulations']:,}, c_p = {d['tyre_damping']:g} N·s/m",
+            d["undamped_best_s"], d["damped_best_s"], f"{d['damped_over_undamped']:.3f}"]]))
     cli = res["cli"]
     out.append(C.table(["qcm-jax simulate (1 design), cold process", "wall s"], [
         ["`import jax, jax.numpy` alone", cli["import_jax_s"]],
@@ -531,6 +562,7 @@ def main(argv=None) -> dict:
                                             kernel="scan")
         if kernel == "native":
             res["kernel_only"] = run_kernel_only(sc, big, max(repeats, 5), peak["peak_gflops"])
+    res["tyre_damper"] = run_tyre_damper(sc, batches[-1], max(repeats, 3))
     res["spectral"] = run_spectral(sc, batches, repeats)
     res["memory"] = run_memory(length, batches if not quick else batches[-1:], args.chunk)
     res["lsim"] = run_lsim(sc, args.lsim_sims or (2 if quick else 6))

@@ -119,7 +119,7 @@ def test_bench_simulate_quick(tmp_path):
     res = bench.main(["--quick", "--out", str(out)])
     data = json.loads(out.read_text())
     for key in ("machine", "peak", "flops_per_sim_step", "scenario", "time_domain", "spectral",
-                "memory", "lsim", "numpy", "cli", "figs67", "ratios"):
+                "memory", "lsim", "numpy", "cli", "figs67", "ratios", "tyre_damper"):
         assert key in data, key
     for key in ("cpu_model", "cores", "jax", "jaxlib", "date"):
         assert key in data["machine"]
