@@ -339,16 +339,17 @@ def _console_script() -> list[str]:
     return [str(script)] if script.exists() else [sys.executable, "-m", "qcm_jax"]
 
 
+# One refused by the settings' validation, one by argparse (the in-process cases above check
+# every command's messages; optimize's pop-0 among them).
 CONSOLE_CASES = {
     "simulate-nan-speed": ["simulate", "--speed", "nan", "--out", "new"],
-    "optimize-pop-0": ["optimize", "--pop", "0", "--out", "new"],
     "sweep-unknown-flag": ["sweep", "--bogus"],
 }
 
 
 @pytest.fixture(scope="module")
 def console_runs(tmp_path_factory):
-    """Each case in its own world, the three processes at once (each mostly imports)."""
+    """Each case in its own world, the processes at once (each mostly imports)."""
     env = {k: v for k, v in os.environ.items() if k != "QCM_JAX_DEVICES"}
     started = {}
     for name, tokens in CONSOLE_CASES.items():
