@@ -296,6 +296,9 @@ class RoadSet(NamedTuple):
         model_gd_n0: the G_d(n0) (m³) of the line to draw: eq. 15's 2^(2K−1)·10⁻⁶, or the
             fitted one of a measured road.
         descriptors: one :class:`RoadDescriptors` per seed.
+        model_waviness: that line's w, G_d(n) = G_d(n0)·(n/n0)^−w: the road's own (eq. 15's
+            ``waviness``) or the fitted one of a measured road.
+        measured: a road file's road, not eq. 15's.
     """
 
     label: str
@@ -307,6 +310,8 @@ class RoadSet(NamedTuple):
     psd: np.ndarray
     model_gd_n0: float
     descriptors: list
+    model_waviness: float = 2.0
+    measured: bool = False
 
 
 def road_sets(scenario, seeds, roads=None, *, dtype=np.float32) -> list[RoadSet]:
@@ -335,7 +340,7 @@ def road_sets(scenario, seeds, roads=None, *, dtype=np.float32) -> list[RoadSet]
         n, g = road_psd(h[0], dx, periodic=False)
         keep = n <= 0.25 / dx
         return [RoadSet(spec.profile.source, None, seeds[:1], x, h, n[keep], g[keep],
-                        desc.gd_n0_m3, [desc])]
+                        desc.gd_n0_m3, [desc], model_waviness=desc.waviness, measured=True)]
     if roads is None:
         roads = [(f"K = {road_k(spec):g}", road_k(spec))]
     out = []
@@ -346,5 +351,5 @@ def road_sets(scenario, seeds, roads=None, *, dtype=np.float32) -> list[RoadSet]
         keep = n <= one.n_max * (1 + 1e-9)
         desc = [describe(row, dx, periodic=True, n_max=one.n_max) for row in h]
         out.append(RoadSet(label, float(k), seeds, x, h, n[keep], g[keep],
-                           float(psd_at_n0(k)), desc))
+                           float(psd_at_n0(k)), desc, model_waviness=float(one.waviness)))
     return out

@@ -107,8 +107,9 @@ def test_plot_road_sets_draw_each_sets_first_road_and_periodogram():
     n = np.array([0.01, 0.1, 1.0])
     sets = [SimpleNamespace(label=f"K = {k}", seeds=np.array(seeds), x=x,
                             heights=np.stack([(k + s) * 1e-3 * np.ones_like(x) for s in seeds]),
-                            psd_n=n, psd=k * 1e-6 / n**2, model_gd_n0=k * 1e-6)
-            for k, seeds in ((2, [7]), (3, [7, 8]))]
+                            psd_n=n, psd=k * 1e-6 / n**2, model_gd_n0=k * 1e-6,
+                            model_waviness=w, measured=False)
+            for k, seeds, w in ((2, [7], 2.0), (3, [7, 8], 2.5))]
     profiles = plots.plot_road_sets(sets, title="t")
     texts = _all_texts(profiles)
     assert "K = 2" in texts and "K = 3, seed 7" in texts
@@ -119,6 +120,16 @@ def test_plot_road_sets_draw_each_sets_first_road_and_periodogram():
     drawn = [np.asarray(line.get_ydata()) for line in ax.get_lines()]
     for k in (2, 3):  # each set's periodogram, as given
         assert any(y.shape == n.shape and np.allclose(y, k * 1e-6 / n**2) for y in drawn)
+    # Each model line has its set's waviness: G_d(n0)·(n0/n)^w (w = 2.5 for the second).
+    dashed = [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"]
+    for line, (g, w) in zip(dashed, ((2e-6, 2.0), (3e-6, 2.5))):
+        xs = np.asarray(line.get_xdata())
+        np.testing.assert_allclose(line.get_ydata(), g * (0.1 / xs) ** w, rtol=1e-12)
+    assert "eq. 15" in profiles.get_suptitle()
+    measured = [sets[0]._replace(measured=True) if hasattr(sets[0], "_replace") else
+                SimpleNamespace(**{**vars(sets[0]), "measured": True})]
+    heading = plots.plot_road_sets(measured, title="t").get_suptitle()
+    assert "measured" in heading and "eq. 15" not in heading
 
 
 def test_plot_roads_bad_shape():

@@ -181,12 +181,9 @@ def _cmd_road(args) -> int:
         from qcm_jax import plots
 
         if args.plot:
-            profiles = [(rs.label if len(rs.seeds) == 1 else f"{rs.label}, seed {rs.seeds[0]}",
-                         rs.x, rs.heights[0]) for rs in sets]
-            files.save_figure(plots.plot_roads(profiles, title=title), args.plot)
+            files.save_figure(plots.plot_road_sets(sets, title=title), args.plot)
         if args.psd:
-            psds = [(rs.label, rs.psd_n, rs.psd, rs.model_gd_n0) for rs in sets]
-            files.save_figure(plots.plot_road_psd(psds, title=title), args.psd)
+            files.save_figure(plots.plot_road_set_psds(sets, title=title), args.psd)
     rows = [{"road": rs.label, "k": rs.k, "seed": None if measured else int(seed),
              **d.as_dict()} for rs in sets for seed, d in zip(rs.seeds, rs.descriptors)]
     if args.json:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -26,13 +27,14 @@ from qcm_jax.plots._base import (
 __all__ = ['plot_roads', 'plot_road_psd', 'plot_road_sets', 'plot_road_set_psds']
 
 
-def plot_roads(profiles, *, title: str = "") -> Figure:
+def plot_roads(profiles, *, title: str = "", measured: bool = False) -> Figure:
     """Road profiles h(x), one stacked panel each with a common height scale (paper Fig. 5).
 
     Args:
         profiles: list of ``(label, x_m, h_m)``: a class name such as ``"K = 2 (A–B)"``,
             distances ``(n,)`` in m and heights ``(n,)`` in m (eq. 15).
         title: scenario line.
+        measured: the profiles are measured roads (the heading then does not say eq. 15).
     """
     profiles = _nonempty("profiles", profiles)
     rows = []
@@ -65,7 +67,8 @@ def plot_roads(profiles, *, title: str = "") -> Figure:
     axes[0].set_ylim(-1.08 * peak, 1.45 * peak)
     axes[0].set_xlim(min(r[1][0] for r in rows), max(r[1][-1] for r in rows))
     axes[-1].set_xlabel("distance x (m)")
-    _heading(fig, "Road profiles h(x) (eq. 15, paper Fig. 5)", title)
+    _heading(fig, "Road profile h(x), measured" if measured else
+             "Road profiles h(x) (eq. 15, paper Fig. 5)", title)
     return fig
 
 
@@ -73,16 +76,24 @@ def plot_road_psd(entries, *, title: str = "") -> Figure:
     """Periodograms of road profiles against their ISO 8608 model, with the class bands.
 
     Args:
-        entries: list of ``(label, n_cycles_per_m, psd_m3, gd_n0_m3)``: spatial frequencies
-            ``(m,)`` in cycles/m, the one-sided displacement PSD ``(m,)`` in m³ and the model's
-            G_d(n0) in m³; the model G_d(n) = G_d(n0)·(n0/n)² with n0 = 0.1 cycles/m is drawn
-            dashed in the entry's colour. Non-positive frequencies and PSD values are skipped.
+        entries: list of ``(label, n_cycles_per_m, psd_m3, gd_n0_m3)`` or of those and the
+            model's waviness w (default 2): spatial frequencies ``(m,)`` in cycles/m, the
+            one-sided displacement PSD ``(m,)`` in m³ and the model's G_d(n0) in m³; the model
+            G_d(n) = G_d(n0)·(n0/n)^w with n0 = 0.1 cycles/m is drawn dashed in the entry's
+            colour (the class bands are ISO 8608's, w = 2). Non-positive frequencies and PSD
+            values are skipped.
         title: scenario line.
     """
     entries = _nonempty("entries", entries)
     rows = []
     for i, item in enumerate(entries):
+        w = 2.0
+        if isinstance(item, (list, tuple)) and len(item) == 5:
+            *item, w = item
+            w = float(w)
         label, n, psd, gd0 = _unpack(f"entries[{i}]", item, 4)
+        if not math.isfinite(w):
+            raise ValueError(f"entries[{i}] waviness: must be a finite number, got {w}")
         n = _vector(f"entries[{i}] n_cycles_per_m", n)
         psd = _same_shape(f"entries[{i}] psd_m3", psd, n.shape, "n_cycles_per_m")
         gd0 = float(gd0)
@@ -91,19 +102,19 @@ def plot_road_psd(entries, *, title: str = "") -> Figure:
         keep = (n > 0) & (psd > 0) & np.isfinite(psd)
         if not keep.any():
             raise ValueError(f"entries[{i}]: no positive frequency with a positive PSD value")
-        rows.append((str(label), n[keep], psd[keep], gd0))
+        rows.append((str(label), n[keep], psd[keep], gd0, w))
     fig = _figure(WIDE)
     ax = fig.subplots()
-    for i, (label, n, psd, gd0) in enumerate(rows):
+    for i, (label, n, psd, gd0, w) in enumerate(rows):
         ax.loglog(n, psd, color=_color(i), lw=0.7, alpha=0.75, label=label)
         ends = np.array([n.min(), n.max()])
-        ax.loglog(ends, gd0 * (ISO8608_N0 / ends) ** 2, color=_color(i), lw=2.0, ls="--")
+        ax.loglog(ends, gd0 * (ISO8608_N0 / ends) ** w, color=_color(i), lw=2.0, ls="--")
     ax.autoscale(enable=True, tight=True, axis="x")
     xlo, xhi = ax.get_xlim()
     # A periodogram has deep single-bin dips; limit the view to where almost all points lie.
     every = np.concatenate([r[2] for r in rows])
-    lo = min(np.percentile(every, 0.5), min(r[3] * (ISO8608_N0 / xhi) ** 2 for r in rows)) / 3
-    hi = max(every.max(), max(r[3] * (ISO8608_N0 / xlo) ** 2 for r in rows)) * 3
+    lo = min(np.percentile(every, 0.5), min(r[3] * (ISO8608_N0 / xhi) ** r[4] for r in rows)) / 3
+    hi = max(every.max(), max(r[3] * (ISO8608_N0 / xlo) ** r[4] for r in rows)) * 3
     grid = np.geomspace(xlo, xhi, 64)
     for gd in ISO8608_BOUNDS:
         ax.loglog(grid, gd * (ISO8608_N0 / grid) ** 2, color="0.55", lw=0.6, zorder=0)
@@ -165,11 +176,13 @@ def _set_label(road_set) -> str:
 def plot_road_sets(sets, *, title: str = "") -> Figure:
     """:func:`plot_roads` of :func:`qcm_jax.descriptors.road_sets`' roads: the first seed's
     profile of each (its label names the seed when there are several)."""
-    return plot_roads([(_set_label(rs), rs.x, rs.heights[0]) for rs in sets], title=title)
+    sets = list(sets)
+    return plot_roads([(_set_label(rs), rs.x, rs.heights[0]) for rs in sets], title=title,
+                      measured=bool(sets) and all(rs.measured for rs in sets))
 
 
 def plot_road_set_psds(sets, *, title: str = "") -> Figure:
     """:func:`plot_road_psd` of :func:`qcm_jax.descriptors.road_sets`' roads: each set's
     periodogram (averaged over its seeds) against its model's G_d(n0)."""
-    return plot_road_psd([(rs.label, rs.psd_n, rs.psd, rs.model_gd_n0) for rs in sets],
-                         title=title)
+    return plot_road_psd([(rs.label, rs.psd_n, rs.psd, rs.model_gd_n0, rs.model_waviness)
+                          for rs in sets], title=title)
