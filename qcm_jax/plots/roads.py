@@ -72,6 +72,12 @@ def plot_roads(profiles, *, title: str = "", measured: bool = False) -> Figure:
     return fig
 
 
+def _exponent(rows) -> str:
+    """The model lines' exponent for the legend: ², or w = … where a road has another."""
+    ws = sorted({r[4] for r in rows})
+    return "²" if ws == [2.0] else "^w, w = " + ", ".join(f"{w:g}" for w in ws)
+
+
 def plot_road_psd(entries, *, title: str = "") -> Figure:
     """Periodograms of road profiles against their ISO 8608 model, with the class bands.
 
@@ -154,7 +160,7 @@ def plot_road_psd(entries, *, title: str = "") -> Figure:
     handles = [Line2D([], [], color=_color(i), lw=1.5, label=f"{r[0]}") for i, r in enumerate(rows)]
     handles += [
         Line2D(
-            [], [], color="0.2", lw=2.0, ls="--", label="model G_d(n0)·(n0/n)², n0 = 0.1 cycles/m"
+            [], [], color="0.2", lw=2.0, ls="--", label=f"model G_d(n0)·(n0/n){_exponent(rows)}, n0 = 0.1 cycles/m"
         ),
         Line2D([], [], color="0.55", lw=0.6, label="ISO 8608 class limits A–H"),
     ]
