@@ -115,8 +115,8 @@ def test_load_case_objective_equals_simulate_at_each_case(statistic):
     x = np.array([[1.0, 0.2], [1.7, 0.45], [3.2, 0.8]])
     objective, constraints = opt.make_objective(problem)
     data = opt.objective_args(problem, [5, 6])
-    got = np.asarray(jax.jit(objective)(x.astype(np.float32), data), np.float64)
-    got_g = np.asarray(jax.jit(constraints)(x.astype(np.float32), data), np.float64)
+    both = jax.jit(lambda x, data: (objective(x, data), constraints(x, data)))  # one compile
+    got, got_g = (np.asarray(v, np.float64) for v in both(x.astype(np.float32), data))
     # The same hardware, simulated case by case: f_ns and ξ_s are hardware at the nominal mass.
     k_s, b_s = q.stiffness_damping(250.0, x[:, 0], x[:, 1])
     per_case = []
