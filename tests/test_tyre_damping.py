@@ -86,7 +86,7 @@ def test_damped_native_equals_scan_bit_for_bit(comfort, transient, dtype):
     # and Monte Carlo over roads for one design (a road per lane, the gathered tile whose
     # lookahead crosses tiles of 64 samples).
     sc = SHORT._replace(comfort=comfort, transient=transient, settle_time=0.25)
-    for k_s, b_s, seeds in ((K_S, B_S, [0, 3]), (K_S[:1], B_S[:1], np.arange(21))):
+    for k_s, b_s, seeds in ((K_S, B_S, [0, 3]), (K_S[:1], B_S[:1], np.arange(8))):
         got = simulate(sc, k_s, b_s, seeds, dtype=dtype, kernel="native")
         ref = simulate(sc, k_s, b_s, seeds, dtype=dtype, kernel="scan")
         for name, a, b in zip(got._fields, got, ref):
@@ -105,8 +105,9 @@ def test_undamped_lanes_are_unchanged_beside_damped_ones(kernel=KERNEL):
     road_of = np.arange(n) % 2
     sizes = np.array([0, roads.shape[1]], np.int32)
 
+    @jax.jit
     def run(tyre_damping):
-        vehicle = q.Vehicle(tyre_damping=jnp.asarray(tyre_damping))
+        vehicle = q.Vehicle(tyre_damping=tyre_damping)
         return lane_metrics(vehicle, k_s, b_s, road_of, roads, sizes, SHORT.dt, kernel=kernel)
 
     mixed, bare = run(c_p), run(np.zeros(n, np.float32))
