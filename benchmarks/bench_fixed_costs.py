@@ -19,10 +19,16 @@ Carlo pair: 1 design × 100,000 roads beside 100,000 designs × 1 road, with pea
 sweep's throughput is compared with ``scipy.signal.lsim`` timed in the same run on the same
 samples (one simulation at a time, as the paper's MATLAB ``lsim``).
 
+With ``--baseline DIR`` (a checkout of another commit, e.g. ``git worktree add /tmp/base
+<commit>``) every run is made for both trees in turn, the baseline's processes importing its
+``qcm_jax`` (``PYTHONPATH=DIR``, ``PYTHONSAFEPATH=1``): on a shared machine only such pairs,
+taken in the same minute, compare.
+
 Usage::
 
     python benchmarks/bench_fixed_costs.py            # ~10 min; results/fixed_costs.json
     python benchmarks/bench_fixed_costs.py --quick    # small sizes, a smoke test
+    python benchmarks/bench_fixed_costs.py --only reproduce --baseline /tmp/base
 """
 
 from __future__ import annotations
@@ -89,28 +95,52 @@ def commands(quick: bool) -> dict:
     }
 
 
-def run_command(name: str, argv: list, work: Path, *, hot: bool, timeout: float) -> dict:
-    """Cold, warm and (if ``hot``) hot runs of one command; see the module docstring."""
+def tree_env(tree: Path | None) -> dict:
+    """Env overrides that make a child process import ``tree``'s qcm_jax (None: this one)."""
+    if tree is None:
+        return {}
+    return {"PYTHONPATH": str(tree), "PYTHONSAFEPATH": "1"}  # not the cwd's (this checkout)
+
+
+def run_command(name: str, argv: list, work: Path, *, hot: bool, timeout: float,
+                trees: dict) -> dict:
+    """Cold, warm and (if ``hot``) hot runs of one command in each of ``trees`` (label →
+    checkout or None for this one), interleaved; see the module docstring."""
     out = str(work / "out")
     full = [*argv, "--out", out, "--force"]
-    cache = work / f"xla-{abs(hash(name))}"
-    cold_env = {**C.no_cache_env(), "QCM_JAX_CACHE_DIR": "off"}
-    warm_env = {**C.no_cache_env(), "QCM_JAX_CACHE_DIR": str(cache)}
-    row = {"command": "qcm-jax " + " ".join(argv)}
-    row["cold"] = C.run_probe(_PROBE.format(argv=full, hot=False), env=cold_env,
-                              timeout=timeout)
-    C.run_probe(_PROBE.format(argv=full, hot=False), env=warm_env, timeout=timeout)  # fill
-    row["warm"] = C.run_probe(_PROBE.format(argv=full, hot=hot), env=warm_env,
-                              timeout=timeout)
-    c, w = row["cold"], row["warm"]
-    # The warm process runs the command twice when ``hot``: its first run is the warm figure.
-    w["first_run_s"] = w["wall_s"] - (w["hot_s"] or 0.0)
-    print(f"  {name:<36} cold {c['wall_s']:6.1f} s ({c['compiles']:3d} compilations, "
-          f"{c['compiles_over_0_1s']:2d} > 0.1 s, {c['compile_s']:5.1f} s compiling)   warm "
-          f"{w['first_run_s']:6.1f} s ({w['compiles'] - w['cache_hits']} compiled, "
-          f"{w['cache_hits']} from cache, {w['compile_s'] - w['cache_read_s']:.1f} s)"
-          + (f"   hot {w['hot_s']:6.2f} s" if w.get("hot_s") is not None else "")
-          + f"   peak RSS {w['vm_hwm_kib'] / 1024:6.0f} MiB", flush=True)
+    envs = {}
+    for label, tree in trees.items():
+        cache = work / f"xla-{label}-{abs(hash(name))}"
+        envs[label] = ({**C.no_cache_env(), **tree_env(tree), "QCM_JAX_CACHE_DIR": "off"},
+                       {**C.no_cache_env(), **tree_env(tree), "QCM_JAX_CACHE_DIR": str(cache)})
+    rows = {label: {"command": "qcm-jax " + " ".join(argv)} for label in trees}
+    for label in trees:
+        rows[label]["cold"] = C.run_probe(_PROBE.format(argv=full, hot=False),
+                                          env=envs[label][0], timeout=timeout)
+    for label in trees:  # fill the cache
+        C.run_probe(_PROBE.format(argv=full, hot=False), env=envs[label][1], timeout=timeout)
+    for label in trees:
+        rows[label]["warm"] = C.run_probe(_PROBE.format(argv=full, hot=hot),
+                                          env=envs[label][1], timeout=timeout)
+    for label, row in rows.items():
+        c, w = row["cold"], row["warm"]
+        # The warm process runs the command twice when ``hot``: its first run is the warm one.
+        w["first_run_s"] = w["wall_s"] - (w["hot_s"] or 0.0)
+        tag = name if label == "this" else f"  ({label})"
+        print(f"  {tag:<36} cold {c['wall_s']:6.1f} s ({c['compiles']:3d} compilations, "
+              f"{c['compiles_over_0_1s']:2d} > 0.1 s, {c['compile_s']:5.1f} s compiling)   warm "
+              f"{w['first_run_s']:6.1f} s ({w['compiles'] - w['cache_hits']} compiled, "
+              f"{w['cache_hits']} from cache, {w['compile_s'] - w['cache_read_s']:.1f} s)"
+              + (f"   hot {w['hot_s']:6.2f} s" if w.get("hot_s") is not None else "")
+              + f"   peak RSS {w['vm_hwm_kib'] / 1024:6.0f} MiB", flush=True)
+    row = rows["this"]
+    if "baseline" in rows:
+        b = rows["baseline"]
+        row["baseline"] = b
+        row["cold_over_baseline"] = row["cold"]["wall_s"] / b["cold"]["wall_s"]
+        row["warm_over_baseline"] = row["warm"]["first_run_s"] / b["warm"]["first_run_s"]
+        print(f"  {'':<36} this / baseline: cold {row['cold_over_baseline']:.2f}x, warm "
+              f"{row['warm_over_baseline']:.2f}x", flush=True)
     return row
 
 
@@ -141,6 +171,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--only", nargs="*", help="run only the commands whose name starts so")
     p.add_argument("--out", default=str(C.RESULTS_DIR / "fixed_costs.json"))
     p.add_argument("--timeout", type=float, default=900.0, help="per run, s")
+    p.add_argument("--baseline", metavar="DIR",
+                   help="also time the qcm_jax of this checkout, each run beside this one's")
     return p.parse_args(argv)
 
 
@@ -148,7 +180,15 @@ def main(argv=None) -> dict:
     args = parse_args(argv)
     info = C.machine_info()
     result = {"benchmark": "fixed_costs", "quick": args.quick, "machine": info,
-              "load_average_start": C.load_average(), "commands": {}}
+              "load_average_start": C.load_average(), "commands": {},
+              "baseline": args.baseline}
+    trees = {"this": None}
+    if args.baseline:
+        trees["baseline"] = Path(args.baseline).resolve()
+    for tree in trees.values():  # each tree's native kernel built (once per source) untimed
+        C.run_probe(_PROBE.format(argv=["simulate", "--fn", "1", "--xi", "0.2", "--quiet"],
+                                  hot=False), env={**tree_env(tree), "QCM_JAX_CACHE_DIR": "off"},
+                    timeout=args.timeout)
     with tempfile.TemporaryDirectory(prefix="qcm-fixed-") as tmp:
         for name, argv_ in commands(args.quick).items():
             if args.only and not any(name.startswith(o) for o in args.only):
@@ -157,7 +197,7 @@ def main(argv=None) -> dict:
             work.mkdir()
             hot = not name.startswith(("optimize", "reproduce"))
             result["commands"][name] = run_command(name, argv_, work, hot=hot,
-                                                   timeout=args.timeout)
+                                                   timeout=args.timeout, trees=trees)
     lsim = lsim_per_simulation(3 if args.quick else 5)
     result["lsim_s_per_simulation"] = lsim
     cmds = result["commands"]

@@ -536,8 +536,11 @@ def pareto_polish(problem: DesignProblem, seeds, x, f, *, rounds: int = 6,
     log(f_1) and log(f_2) (forward mode: one JVP per variable for the whole set), the min-norm
     convex combination d = −(α g1 + (1−α) g2), and try the step lengths ``steps`` along d/|d|;
     the longest that lands on a design dominating the current one is taken. Repeated
-    ``rounds`` times; designs at a Pareto-stationary point stay where they are. Candidates are
-    evaluated by :func:`evaluate_points` (the host's compiled programs, no new compilation).
+    ``rounds`` times; designs at a Pareto-stationary point stay where they are, and a design
+    that found no dominating step stops there (its next round would repeat the last), so each
+    round after the first takes the gradients of the designs that moved only, in blocks of
+    :data:`POLISH_BLOCK`. Candidates are evaluated by :func:`evaluate_points` (the host's
+    compiled programs).
 
     Args:
         x: ``(n, d)`` design points. f: ``(n, 2)`` their objectives (the problem's
@@ -558,8 +561,12 @@ def pareto_polish(problem: DesignProblem, seeds, x, f, *, rounds: int = 6,
     dtype = check_dtype(problem.dtype)
     n, n_steps = len(x), len(steps)
     grads = _polish_gradients(objective)
+    active = np.ones(n, bool)  # designs whose gradient is needed: all, then those that moved
     for _ in range(rounds):
-        g = np.asarray(grads(jnp.asarray(x, dtype), args), np.float64)  # (n, obj, var)
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        g = _blocked_gradients(grads, x[idx], args, dtype)  # (n_active, obj, var)
         g = g * (hi - lo)  # chain rule into normalized u
         g1, g2 = g[:, 0], g[:, 1]
         diff = g1 - g2
@@ -571,24 +578,48 @@ def pareto_polish(problem: DesignProblem, seeds, x, f, *, rounds: int = 6,
         if not movable.any():
             break
         direction = np.where(movable[:, None], d / np.maximum(norm, 1e-30)[:, None], 0.0)
-        u = (x - lo) / (hi - lo)
+        u = (x[idx] - lo) / (hi - lo)
         cand_u = np.clip(u[:, None, :] + np.asarray(steps)[None, :, None] * direction[:, None],
                          0.0, 1.0)
-        cand_x = (lo + cand_u * (hi - lo)).reshape(n * n_steps, -1)
-        stats = point_statistics(problem, evaluate_points(problem, seeds, cand_x))
-        cand_f = np.stack([stats[k] for k in problem.objectives], -1).reshape(n, n_steps, 2)
-        ok = feasible(problem, cand_x, stats).reshape(n, n_steps)
-        dominates = (cand_f <= f[:, None]).all(-1) & (cand_f < f[:, None]).any(-1)
+        cand_x = (lo + cand_u * (hi - lo)).reshape(idx.size * n_steps, -1)
+        # A block's candidates per call, the last padded: one kernel shape whatever moves.
+        block = POLISH_BLOCK * n_steps
+        take = np.minimum(np.arange(-(-len(cand_x) // block) * block), len(cand_x) - 1)
+        parts = [evaluate_points(problem, seeds, cand_x[take[b0:b0 + block]])
+                 for b0 in range(0, take.size, block)]
+        stats = point_statistics(problem, Metrics(*(np.concatenate(fields, axis=-1)
+                                                    [..., :len(cand_x)]
+                                                    for fields in zip(*parts))))
+        cand_f = np.stack([stats[k] for k in problem.objectives], -1).reshape(-1, n_steps, 2)
+        ok = feasible(problem, cand_x, stats).reshape(-1, n_steps)
+        dominates = (cand_f <= f[idx, None]).all(-1) & (cand_f < f[idx, None]).any(-1)
         dominates &= movable[:, None] & ok
         first = np.argmax(dominates, axis=1)
-        take = dominates[np.arange(n), first]
-        cand_x = cand_x.reshape(n, n_steps, -1)
-        x[take] = cand_x[take, first[take]]
-        f[take] = cand_f[take, first[take]]
-        improved |= take
-        if not take.any():
-            break
+        moved = dominates[np.arange(idx.size), first]
+        cand_x = cand_x.reshape(idx.size, n_steps, -1)
+        x[idx[moved]] = cand_x[moved, first[moved]]
+        f[idx[moved]] = cand_f[moved, first[moved]]
+        improved[idx[moved]] = True
+        # A design that found no dominating step stays where it is and its next round would
+        # repeat this one: only the designs that moved need a new gradient.
+        active[:] = False
+        active[idx[moved]] = True
     return x, f, improved
+
+
+# Designs per call of the polish's gradient program: one compiled shape serves every round,
+# whether it moves the whole front or three designs (a JVP's cost is per design).
+POLISH_BLOCK = 16
+
+
+def _blocked_gradients(grads, x, args, dtype) -> np.ndarray:
+    """``grads`` of design points ``x (n, d)`` in blocks of :data:`POLISH_BLOCK` (the last
+    padded with copies of its last design); ``(n, n_obj, n_var)`` float64."""
+    n = len(x)
+    take = np.minimum(np.arange(-(-n // POLISH_BLOCK) * POLISH_BLOCK), n - 1)
+    parts = [grads(jnp.asarray(x[take[b0:b0 + POLISH_BLOCK]], dtype), args)
+             for b0 in range(0, take.size, POLISH_BLOCK)]  # all dispatched before any is read
+    return np.concatenate([np.asarray(p, np.float64) for p in parts])[:n]
 
 
 @functools.lru_cache(maxsize=8)

@@ -75,12 +75,56 @@ def test_small_evaluations_share_chunk_shapes():
 
 
 def test_one_to_eight_roads_share_a_program():
-    from qcm_jax.road import road_samples
+    from qcm_jax.road import _road_samples, road_samples
 
     road = SHORT.road
     eight = np.asarray(road_samples(road, np.arange(8), 30.0, 0.001))
-    before = len(_COMPILES)
+    before = _road_samples._cache_size()
     for n in (1, 3, 8):
         np.testing.assert_array_equal(np.asarray(road_samples(road, np.arange(n), 30.0, 0.001)),
                                       eight[:n])  # a road never depends on its batch
-    assert all(secs < 0.1 for secs in _COMPILES[before:])  # at most an eager slice
+    assert _road_samples._cache_size() == before
+
+
+def test_polish_takes_new_gradients_only_where_designs_moved(monkeypatch):
+    # After the first round only the designs that moved need a gradient (one that found no
+    # dominating step would repeat its round): the same front as six single rounds over every
+    # design, from fewer gradient calls, all of one shape (one compiled program). The gradient
+    # here is a stand-in, central differences of log f by simulate (float64, per design).
+    problem = opt.DesignProblem(scenario=SHORT, n_seeds=2, dtype="float64")
+    seeds = [0, 1]
+
+    def log_f(x):
+        stats = opt.point_statistics(problem, opt.evaluate_points(problem, seeds, x))
+        return np.log(np.stack([stats[k] for k in problem.objectives], -1))
+
+    shapes = []
+
+    def gradients(objective):
+        def grads(x, args):
+            x = np.asarray(x, np.float64)
+            shapes.append(x.shape)
+            cols = []
+            for j in range(x.shape[1]):
+                h = np.zeros_like(x)
+                h[:, j] = 1e-5
+                cols.append((log_f(x + h) - log_f(x - h)) / 2e-5)
+            return np.stack(cols, -1)
+
+        return grads
+
+    monkeypatch.setattr(opt, "_polish_gradients", gradients)
+    x = np.stack([np.linspace(1.2, 3.5, 20), np.linspace(0.5, 0.2, 20)], -1)
+    f = np.exp(log_f(x))
+    x6, f6, moved6 = opt.pareto_polish(problem, seeds, x, f, rounds=6)
+    calls = len(shapes)
+    x1, f1, moved1 = x, f, np.zeros(len(x), bool)
+    for _ in range(6):
+        x1, f1, moved = opt.pareto_polish(problem, seeds, x1, f1, rounds=1)
+        moved1 |= moved
+    assert moved6.any()
+    np.testing.assert_array_equal(x6, x1)
+    np.testing.assert_array_equal(f6, f1)
+    np.testing.assert_array_equal(moved6, moved1)
+    assert calls < len(shapes) - calls  # fewer calls than six full rounds
+    assert set(shapes) == {(opt.POLISH_BLOCK, 2)}
