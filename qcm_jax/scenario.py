@@ -13,6 +13,7 @@ import numpy as np
 from qcm_jax import profiles
 from qcm_jax.cases import STATISTICS
 from qcm_jax.config import Field, default_scenario, validate_scenario
+from qcm_jax.design import PAPER_SPACE
 from qcm_jax.errors import InputError
 from qcm_jax.road import RoadSpec
 from qcm_jax.simulate import Scenario
@@ -25,51 +26,68 @@ __all__ = ["SCHEMA", "defaults", "build_scenario", "design_grid", "road_seeds", 
 
 _CHOICES = {"method": METHODS, "hold": HOLDS, "transient": TRANSIENTS, "comfort": COMFORTS}
 
+# The physical defaults are the library's own (the NamedTuples' defaults: Table 4, eq. 15), said
+# once there; the schema adds what a settings file needs (bounds, help, seeds, grids).
+_VEHICLE = Vehicle._field_defaults
+_ROAD = RoadSpec._field_defaults
+_SCENARIO = Scenario._field_defaults
+_BOX = {name: (lo, hi) for name, lo, hi in PAPER_SPACE.variables}  # eqs. 17–18
+
 SCHEMA = {
     "vehicle": {
-        "sprung_mass": Field("float", 250.0, "sprung mass m_s, kg (Table 4)", gt=0),
-        "unsprung_mass": Field("float", 40.0, "unsprung mass m_p, kg (Table 4)", gt=0),
-        "tyre_stiffness": Field("float", 200000.0, "tyre stiffness k_p, N/m (Table 4)", gt=0),
-        "tyre_damping": Field("float", 0.0, "tyre damping c_p, N·s/m (the paper's tyre: 0)",
-                              minimum=0),
-        "g": Field("float", 10.0, "gravity for the static load, m/s² (625 N = 25 % of m_s g)",
-                   gt=0),
+        "sprung_mass": Field("float", _VEHICLE["sprung_mass"], "sprung mass m_s, kg (Table 4)",
+                             gt=0),
+        "unsprung_mass": Field("float", _VEHICLE["unsprung_mass"],
+                               "unsprung mass m_p, kg (Table 4)", gt=0),
+        "tyre_stiffness": Field("float", _VEHICLE["tyre_stiffness"],
+                                "tyre stiffness k_p, N/m (Table 4)", gt=0),
+        "tyre_damping": Field("float", _VEHICLE["tyre_damping"],
+                              "tyre damping c_p, N·s/m (the paper's tyre: 0)", minimum=0),
+        "g": Field("float", _VEHICLE["g"],
+                   "gravity for the static load, m/s² (625 N = 25 % of m_s g)", gt=0),
         "static_force": Field(
             "float", 0.0, "static wheel load F_stat, N (eq. 3); 0 = m_s·g as in the paper",
             minimum=0,
         ),
     },
     "road": {
-        "k": Field("float", 2.0, "eq. 15 class constant K (Table 3; the paper uses 2 and 3)",
+        "k": Field("float", _ROAD["k"],
+                   "eq. 15 class constant K (Table 3; the paper uses 2 and 3)",
                    minimum=-10, maximum=20),
         "iso_class": Field("str", "", "ISO 8608 class A–H (geometric mean); empty = use k",
                            choices=("", *ISO_CLASSES)),
-        "length": Field("float", 250.0, "road length L, m (Table 4)", gt=0),
-        "n_max": Field("float", 4.0, "highest spatial frequency, cycles/m (§2.4)", gt=0),
-        "n0": Field("float", 0.1, "reference spatial frequency n0, cycles/m (ISO 8608)", gt=0),
-        "waviness": Field("float", 2.0, "ISO 8608 waviness w: G_d(n) = G_d(n0)(n/n0)^-w "
-                          "(eq. 15: 2)", minimum=0, maximum=10),
+        "length": Field("float", _ROAD["length"], "road length L, m (Table 4)", gt=0),
+        "n_max": Field("float", _ROAD["n_max"], "highest spatial frequency, cycles/m (§2.4)",
+                       gt=0),
+        "n0": Field("float", _ROAD["n0"], "reference spatial frequency n0, cycles/m (ISO 8608)",
+                    gt=0),
+        "waviness": Field("float", _ROAD["waviness"], "ISO 8608 waviness w: "
+                          "G_d(n) = G_d(n0)(n/n0)^-w (eq. 15: 2)", minimum=0, maximum=10),
         "file": Field("str", "", "measured road: CSV (columns x, h in m) or .crg; replaces "
                       "the synthetic roads (empty = eq. 15)"),
         "crg_v": Field("float", 0.0, "lateral offset v of a .crg file's long section, m "
                        "(0 = reference line)", minimum=-1e6, maximum=1e6),
     },
     "simulation": {
-        "speed": Field("float", 30.0, "travel speed v, m/s (Table 4)", gt=0),
-        "dt": Field("float", 0.001, "time step, s", gt=0),
+        "speed": Field("float", _SCENARIO["speed"], "travel speed v, m/s (Table 4)", gt=0),
+        "dt": Field("float", _SCENARIO["dt"], "time step, s", gt=0),
         "method": Field("str", "time", "time (exact simulation) or spectral (steady state)",
                         choices=_CHOICES["method"]),
-        "hold": Field("str", "foh", "road between samples: foh (linear, as lsim) or zoh",
+        "hold": Field("str", _SCENARIO["hold"],
+                      "road between samples: foh (linear, as lsim) or zoh",
                       choices=_CHOICES["hold"]),
-        "transient": Field("str", "include", "include the start from rest, or discard it",
+        "transient": Field("str", _SCENARIO["transient"],
+                           "include the start from rest, or discard it",
                            choices=_CHOICES["transient"]),
-        "settle_time": Field("float", 2.0, "lead-in discarded when transient = discard, s",
+        "settle_time": Field("float", _SCENARIO["settle_time"],
+                             "lead-in discarded when transient = discard, s",
                              minimum=0, maximum=3600),
         "seed": Field("int", 0, "first road seed S (roads S … S+N−1)", minimum=0,
                       maximum=2**32 - 1),
         "seeds": Field("int", 1, "number of road realizations N", minimum=1),
         "x64": Field("bool", False, "compute in float64 (default float32)"),
-        "comfort": Field("str", "unweighted", "RMS z̈_s unweighted (paper) or ISO 2631 weighted",
+        "comfort": Field("str", _SCENARIO["comfort"],
+                         "RMS z̈_s unweighted (paper) or ISO 2631 weighted",
                          choices=_CHOICES["comfort"]),
     },
     "design": {
@@ -92,10 +110,10 @@ SCHEMA = {
         "pop": Field("int", 100, "NSGA-II population size", minimum=4),
         "generations": Field("int", 100, "NSGA-II generations", minimum=1),
         "ga_seed": Field("int", 0, "seed of the algorithm's own randomness", minimum=0),
-        "fn_min": Field("float", 1.0, "lower bound of f_ns, Hz (eq. 17)", gt=0),
-        "fn_max": Field("float", 4.0, "upper bound of f_ns, Hz (eq. 17)", gt=0),
-        "xi_min": Field("float", 0.1, "lower bound of ξ_s (eq. 18)", gt=0),
-        "xi_max": Field("float", 0.9, "upper bound of ξ_s (eq. 18)", gt=0),
+        "fn_min": Field("float", _BOX["fn"][0], "lower bound of f_ns, Hz (eq. 17)", gt=0),
+        "fn_max": Field("float", _BOX["fn"][1], "upper bound of f_ns, Hz (eq. 17)", gt=0),
+        "xi_min": Field("float", _BOX["xi"][0], "lower bound of ξ_s (eq. 18)", gt=0),
+        "xi_max": Field("float", _BOX["xi"][1], "upper bound of ξ_s (eq. 18)", gt=0),
         "statistic": Field("str", "mean", "each metric over roads × load cases: mean, "
                            "quantile or max (the worst case)", choices=STATISTICS),
         "quantile": Field("float", 0.9, "quantile used when statistic = quantile",

@@ -435,3 +435,12 @@ def test_merge_accepts_numpy_scalars():
     assert merged["simulation"]["seeds"] == 3 and type(merged["simulation"]["seeds"]) is int
     assert merged["simulation"]["x64"] is True
     assert merged["simulation"]["speed"] == 2.5 and type(merged["simulation"]["speed"]) is float
+
+
+def test_the_default_settings_build_the_librarys_default_scenario():
+    # One set of physical defaults: the settings a bare command line starts from build the
+    # Scenario() of the Python API (Table 4, eq. 15), field by field.
+    from qcm_jax.scenario import build_scenario, defaults
+    from qcm_jax.types import Scenario
+
+    assert build_scenario(defaults()) == Scenario()
