@@ -34,7 +34,8 @@ from qcm_jax.optimize import (
     point_statistics,
 )
 
-__all__ = ["problem_from_settings", "run_nsga", "grid_front", "optimize_study", "hypervolume"]
+__all__ = ["problem_from_settings", "runs_one_road", "run_nsga", "grid_front", "optimize_study",
+           "hypervolume"]
 
 CHECKPOINT = "checkpoint.npz"
 CHECKPOINT_ONE_ROAD = "checkpoint_one_road.npz"
@@ -110,6 +111,13 @@ def evaluate_front(problem: DesignProblem, seeds, x):
     f = np.stack([stats[k] for k in problem.objectives], -1)
     sd = np.stack([sds[k] for k in problem.objectives], -1)
     return f, sd, stats, sds
+
+
+def runs_one_road(settings: dict, *, figures: bool) -> bool:
+    """Whether :func:`optimize_study` also optimizes the paper's one-road problem: with several
+    roads, when Fig. 8 of the two paper objectives is drawn, its only use."""
+    return (settings["simulation"]["seeds"] > 1 and figures
+            and tuple(settings["optimize"]["objectives"]) == ("acc_rms", "fdyn_rms"))
 
 
 def run_nsga(problem, seeds, *, pop_size, n_generations, ga_seed, checkpoint: Path | None,
@@ -222,7 +230,7 @@ def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, gr
     meta["problem"] = repr(problem) + f" seeds={seeds.tolist()} pop={o['pop']} " \
         f"ga_seed={o['ga_seed']} version={meta.get('qcm_jax_version')}"
     runs = [("main", problem, seeds, CHECKPOINT)]
-    if len(seeds) > 1:  # also the paper's one-road front, for the figure
+    if runs_one_road(settings, figures=figures):  # also the paper's one-road front, for Fig. 8
         one = problem._replace(n_seeds=1)
         runs.append(("one_road", one, seeds[:1], CHECKPOINT_ONE_ROAD))
     fronts = {}

@@ -128,3 +128,20 @@ def test_polish_takes_new_gradients_only_where_designs_moved(monkeypatch):
     np.testing.assert_array_equal(moved6, moved1)
     assert calls < len(shapes) - calls  # fewer calls than six full rounds
     assert set(shapes) == {(opt.POLISH_BLOCK, 2)}
+
+
+def test_one_road_front_only_for_its_figure():
+    # The paper's one-road front is drawn in Fig. 8 and used nowhere else: without figures (or
+    # with other objectives, or one road) it is not optimized.
+    from qcm_jax import scenario as sc_lib
+    from qcm_jax.study import runs_one_road
+
+    settings = sc_lib.defaults()
+    settings["simulation"]["seeds"] = 8
+    assert runs_one_road(settings, figures=True)
+    assert not runs_one_road(settings, figures=False)
+    settings["optimize"]["objectives"] = ["acc_rms", "travel_max"]
+    assert not runs_one_road(settings, figures=True)
+    settings["optimize"]["objectives"] = ["acc_rms", "fdyn_rms"]
+    settings["simulation"]["seeds"] = 1
+    assert not runs_one_road(settings, figures=True)

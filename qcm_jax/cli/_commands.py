@@ -442,7 +442,7 @@ def _cmd_optimize(args) -> int:
         if out_dir is not None and not args.resume and _writer():
             files.check_out_dir(out_dir, force=args.force)
     o = settings["optimize"]
-    runs = 1 + (settings["simulation"]["seeds"] > 1)
+    runs = 1 + study.runs_one_road(settings, figures=not args.no_figures)
     if out_dir is not None and _writer():
         out_dir = files.prepare_out_dir(out_dir, force=True) if args.resume else \
             files.prepare_out_dir(out_dir, force=args.force)
