@@ -3,6 +3,8 @@
     python benchmarks/bench_nsga2.py --suite     # the peer suite only, ~15 minutes on 2 cores
     python benchmarks/bench_nsga2.py --quick     # speed, ~1 minute
     python benchmarks/bench_nsga2.py             # speed, full mode, ~5 minutes on 2 cores
+    python benchmarks/bench_nsga2.py --quick --speed-only --speed-problems zdt1,dtlz2 \
+        --pops 100,1000                          # speed of chosen problems and sizes only
 
 The suite (`--suite`, writes benchmarks/results/nsga2_suite.json): the 14 problems of
 `nsga2._problems.SUITE` (ZDT1-4, ZDT6, DTLZ1-4 with 3 objectives, C2-DTLZ2 with 3 objectives
@@ -14,9 +16,9 @@ the problem's reference point, of the final first front (ours `Result.f`, pymoo 
 `--table FILE` prints a saved suite result again (means ± standard errors).
 
 The speed modes write benchmarks/results/nsga2.json and print the tables. Hypervolume there is
-the exact 2-D area at the reference point (1.1, 1.1) of each run's final first front (ours:
-`Result.f`; pymoo: `res.F`), computed by the same function for both (cross-checked against
-pymoo's HV indicator). The suite's pymoo runs can be kept with `--pymoo-cache FILE`
+the exact area (volume, for 3 objectives: `--speed-problems dtlz2`) at the suite's reference
+point ((1.1,)*m for ZDT1-3 and DTLZ2) of each run's final first front (ours: `Result.f`; pymoo:
+`res.F`), computed by the same function for both (cross-checked against pymoo's HV indicator). The suite's pymoo runs can be kept with `--pymoo-cache FILE`
 (benchmarks/results/nsga2_suite_pymoo.json holds this run's: pymoo is deterministic per seed).
 Times: wall-clock per generation of a whole `minimize` call (initial population included),
 minimum over seeds; our compile time is the first call minus a warm call, reported apart.
@@ -39,7 +41,7 @@ from qcm_jax import nsga2
 from qcm_jax.nsga2 import _problems as problems
 
 REF = np.array([1.1, 1.1])
-OURS = {"zdt1": problems.zdt1, "zdt2": problems.zdt2, "zdt3": problems.zdt3}
+OURS = ("zdt1", "zdt2", "zdt3")  # the speed problems by default (any name of problems.SUITE)
 LOWER, UPPER = problems.zdt_bounds(30)
 
 QUICK = dict(
@@ -63,17 +65,23 @@ def cpu_name() -> str:
     return platform.processor()
 
 
-def hypervolume(f: np.ndarray) -> float:
+def hypervolume(f: np.ndarray, ref=REF) -> float:
+    """2 objectives: the float32 staircase under jit (as before); more: `nsga2.hypervolume`."""
+    if len(ref) > 2:
+        return nsga2.hypervolume(f, ref)
     f32 = jnp.asarray(f, jnp.float32)
-    return float(nsga2.hypervolume_2d(f32, jnp.asarray(REF, jnp.float32)))
+    return float(nsga2.hypervolume_2d(f32, jnp.asarray(ref, jnp.float32)))
 
 
 def run_ours(name, pop, gens, seed, mutation=nsga2.DEFAULT_MUTATION):
+    problem = problems.SUITE[name]
+    ref = np.asarray(problem.ref_point)
     start = time.perf_counter()
-    result = nsga2.minimize(OURS[name], LOWER, UPPER, pop_size=pop, n_generations=gens,
-                            seed=seed, ref_point=REF, mutation=mutation)
+    result = nsga2.minimize(problem.objective, problem.lower, problem.upper, pop_size=pop,
+                            n_generations=gens, seed=seed, ref_point=ref, mutation=mutation)
     jax.block_until_ready(result.state)
-    return time.perf_counter() - start, hypervolume(np.asarray(result.f, np.float64)), result
+    return (time.perf_counter() - start, hypervolume(np.asarray(result.f, np.float64), ref),
+            result)
 
 
 def run_pymoo(name, pop, gens, seed):
@@ -81,10 +89,12 @@ def run_pymoo(name, pop, gens, seed):
     from pymoo.optimize import minimize
     from pymoo.problems import get_problem
 
+    problem = problems.SUITE[name]
     start = time.perf_counter()
-    res = minimize(get_problem(name), NSGA2(pop_size=pop), ("n_gen", gens), seed=seed,
-                   verbose=False)
-    return time.perf_counter() - start, hypervolume(np.asarray(res.F, np.float64)), res
+    res = minimize(get_problem(problem.pymoo_name, **problem.pymoo_kwargs), NSGA2(pop_size=pop),
+                   ("n_gen", gens), seed=seed, verbose=False)
+    return (time.perf_counter() - start,
+            hypervolume(np.asarray(res.F, np.float64), np.asarray(problem.ref_point)), res)
 
 
 def summary(values):
@@ -93,12 +103,15 @@ def summary(values):
             else 0.0, "n": len(values), "values": values.tolist()}
 
 
-def run_sizes(config):
-    """Hypervolume and time per generation of both, at each population size."""
+def run_sizes(config, names=OURS, pops=None):
+    """Hypervolume and time per generation of both, at each population size (those in `pops`,
+    None: all of the config's)."""
     rows = []
     for pop, gens, pymoo_gens, pymoo_seeds in config["sizes"]:
+        if pops is not None and pop not in pops:
+            continue
         n_seeds = config["seeds"] if pop <= 1000 else 2
-        for name in OURS:
+        for name in names:
             first, _, _ = run_ours(name, pop, gens, 0)  # compiles
             times, hvs, p_times, p_hvs = [], [], [], []
             # Interleaved seed by seed, so that both see the same load of a shared machine.
@@ -131,10 +144,10 @@ def run_sizes(config):
     return rows
 
 
-def run_mutations(config):
+def run_mutations(config, names=OURS):
     """Hypervolume of each mutation operator at pop 100 (200 generations), many seeds."""
     out = {}
-    for name in OURS:
+    for name in names:
         for mutation in nsga2.MUTATIONS:
             hvs = [run_ours(name, config["hv_pop"], config["hv_gens"], s, mutation)[1]
                    for s in range(config["mutation_seeds"])]
@@ -210,9 +223,11 @@ def print_tables(results):
               f"(n={r['pymoo_hv']['n']}) | {r['ours_s_per_gen'] * 1e3:.2f} | "
               f"{r['pymoo_s_per_gen'] * 1e3:.1f} | {r['speedup']:.0f}x | "
               f"{r['ours_compile_s']:.1f} |")
+    if "mutations" not in results:
+        return
     print("\n| problem | " + " | ".join(nsga2.MUTATIONS) + " |")
     print("|---|" + "---|" * len(nsga2.MUTATIONS))
-    for name in OURS:
+    for name in sorted({key.split("/")[0] for key in results["mutations"]}):
         cells = [results["mutations"][f"{name}/{m}"] for m in nsga2.MUTATIONS]
         print(f"| {name} | " + " | ".join(f"{c['mean']:.4f} ± {c['sd']:.4f}" for c in cells)
               + " |")
@@ -353,14 +368,22 @@ def main(argv=None):
     parser.add_argument("--pymoo-cache", default="",
                         help="suite: JSON file of pymoo's results to reuse and extend")
     parser.add_argument("--table", default="", help="print the table of a suite result file")
+    parser.add_argument("--speed-problems", default=",".join(OURS),
+                        help="speed: comma-separated names of problems.SUITE (e.g. zdt1,dtlz2)")
+    parser.add_argument("--pops", default="", help="speed: comma-separated subset of the sizes")
+    parser.add_argument("--speed-only", action="store_true",
+                        help="speed: only the size table (no driver, mutation or HV checks)")
     args = parser.parse_args(argv)
     if args.table:
         results = json.loads(Path(args.table).read_text())
         return print_suite(results["problems"], results["modes"])
     if args.suite:
         return main_suite(args)
-    args.out = args.out or str(Path(__file__).parent / "results" / "nsga2.json")
+    default_out = "nsga2_speed.json" if args.speed_only else "nsga2.json"
+    args.out = args.out or str(Path(__file__).parent / "results" / default_out)
     config = QUICK if args.quick else FULL
+    names = tuple(args.speed_problems.split(","))
+    pops = {int(p) for p in args.pops.split(",")} if args.pops else None
     import pymoo
 
     results = dict(
@@ -370,17 +393,19 @@ def main(argv=None):
     )
     start = time.perf_counter()
     results["load_average_start"] = list(os.getloadavg())
-    results["sizes"] = run_sizes(config)  # first, so that compile times are real
-    results["driver_overhead"] = run_driver_overhead()
-    results["mutations"] = run_mutations(config)
-    results["hv_check"] = check_hv_against_pymoo()
+    results["sizes"] = run_sizes(config, names, pops)  # first, so that compile times are real
+    if not args.speed_only:
+        results["driver_overhead"] = run_driver_overhead()
+        results["mutations"] = run_mutations(config, names)
+        results["hv_check"] = check_hv_against_pymoo()
     results["wall_s"] = time.perf_counter() - start
     results["load_average_end"] = list(os.getloadavg())
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2))
     print_tables(results)
-    print(f"\nHV check (ours vs pymoo's HV on one front): {results['hv_check']}")
+    if not args.speed_only:
+        print(f"\nHV check (ours vs pymoo's HV on one front): {results['hv_check']}")
     print(f"wall time {results['wall_s']:.0f} s; wrote {out}")
 
 

@@ -12,6 +12,7 @@ import pytest
 from qcm_jax import nsga2
 from qcm_jax.errors import InputError
 from qcm_jax.nsga2 import _problems as problems
+from qcm_jax.nsga2 import _sorting
 from qcm_jax.nsga2._algorithm import _run_chunk
 
 # ---------------------------------------------------------------------------------------------
@@ -127,6 +128,53 @@ def test_ranks_and_crowding_match_brute_force(n_obj, seed):
         assert not np.any(np.isnan(crowding))
 
 
+def numpy_dominance(f, active):
+    """(N, N) bool, [i, j]: active row i dominates active row j (dense numpy broadcasting)."""
+    no_worse = np.all(f[:, None, :] <= f[None, :, :], axis=-1)
+    better = np.any(f[:, None, :] < f[None, :, :], axis=-1)
+    return no_worse & better & active[:, None] & active[None, :]
+
+
+def numpy_peeled_ranks(f, n_stop):
+    """Fronts peeled from the dense matrix until n_stop rows are ranked; the rest (and the
+    NaN rows after them) as `nondominated_rank` places them."""
+    valid = np.all(np.isfinite(f), axis=1)
+    dominates = numpy_dominance(np.where(valid[:, None], f, 0.0), valid)
+    rank = np.full(len(f), -1)
+    remaining, front = valid.copy(), 0
+    while remaining.any() and np.sum(rank >= 0) < n_stop:
+        on_front = remaining & ~np.any(dominates & remaining[:, None], axis=0)
+        rank[on_front], remaining, front = front, remaining & ~on_front, front + 1
+    leftover = valid & (rank < 0)
+    rank[leftover] = front
+    rank[~valid] = front + leftover.any()
+    return rank
+
+
+@pytest.mark.parametrize(("n_obj", "n"), [(3, 257), (2, 33), (4, 1)])
+def test_packed_dominance_sort_equals_the_dense_matrix(n_obj, n):
+    # Sizes off the 32-row words, coarse values (ties and duplicates), NaN rows, inactive rows
+    # and early stops: the packed matrix and its peel against numpy's dense (N, N) matrix.
+    rng = np.random.default_rng(10 + n_obj)
+    packed_jit = jax.jit(_sorting.packed_dominance)
+    f = np.round(rng.random((n, n_obj)), 1)
+    f[rng.integers(0, n, n // 5)] = f[0]  # duplicates of row 0
+    f[rng.integers(0, n, n // 10), rng.integers(0, n_obj)] = np.nan
+    active = rng.random(n) < 0.9
+    clean = np.nan_to_num(f)
+    words = np.asarray(packed_jit(jnp.asarray(clean, jnp.float32), jnp.asarray(active)))
+    bits = (words[:, None, :] >> np.arange(32, dtype=np.uint32)[None, :, None]) & 1
+    unpacked = bits.reshape(-1, n)[:n].astype(bool)
+    np.testing.assert_array_equal(unpacked, numpy_dominance(clean, active))
+    assert not np.any(bits.reshape(-1, n)[n:]), "padding rows dominate nothing"
+    for n_stop in (None, n // 2):
+        rank = rank_jit(jnp.asarray(f, jnp.float32), active=jnp.asarray(active),
+                        method="matrix", n_stop=n_stop)
+        inactive_as_nan = np.where(active[:, None], f, np.nan).astype(np.float32)
+        expected = numpy_peeled_ranks(inactive_as_nan, n if n_stop is None else n_stop)
+        np.testing.assert_array_equal(np.asarray(rank), expected, err_msg=f"{n=} {n_stop=}")
+
+
 def test_constrained_rank_matches_constrained_domination():
     rng = np.random.default_rng(3)
     f = rng.integers(0, 5, (60, 2)).astype(float)
@@ -221,6 +269,23 @@ def test_spread_of_even_and_clustered_fronts():
     expected = np.sum(np.abs(d - d.mean())) / (len(d) * d.mean())
     value = float(nsga2.spread(jnp.asarray(clustered), jnp.ones(5, bool)))
     assert value == pytest.approx(expected, rel=1e-5)
+
+
+def test_spread_of_three_objectives_is_from_nearest_neighbours():
+    # Deb's spread with nearest-neighbour gaps, against numpy's (n, n) distances; rows off the
+    # mask, a NaN row and a duplicate (gap 0) included.
+    rng = np.random.default_rng(12)
+    f = rng.random((50, 3))
+    f[7] = f[3]
+    f[9, 1] = np.nan
+    mask = rng.random(50) < 0.8
+    members = f[mask & np.all(np.isfinite(f), axis=1)]
+    distance = np.linalg.norm(members[:, None] - members[None, :], axis=-1)
+    np.fill_diagonal(distance, np.inf)
+    gaps = distance.min(axis=1)
+    expected = np.sum(np.abs(gaps - gaps.mean())) / (len(gaps) * gaps.mean())
+    value = jax.jit(nsga2.spread)(jnp.asarray(f), jnp.asarray(mask))
+    assert float(value) == pytest.approx(expected, rel=1e-5)
 
 
 def test_duplicate_rows_keep_first_occurrence():

@@ -253,13 +253,16 @@ def test_suite_problems_equal_pymoo(name):
 
 
 def test_hypervolume_equals_moocore_with_three_objectives():
-    """`nsga2.hypervolume` (numpy, slicing f3) against moocore on sphere-like fronts with
-    dominated points, ties in f3 and points beyond the reference point."""
+    """`nsga2.hypervolume` (numpy, a sweep along f3) against moocore on sphere-like fronts
+    with dominated points, ties in f3 and points beyond the reference point; and, at 1,000
+    points, coarse values: ties in every objective and exact duplicates."""
     rng = np.random.default_rng(8)
-    for n in (1, 30, 300):
+    for n in (1, 30, 300, 1000):
         x = rng.random((n, 3))
         f = x / np.linalg.norm(x, axis=1, keepdims=True) * rng.uniform(1.0, 1.3, (n, 1))
         f[: n // 3, 2] = np.round(f[: n // 3, 2], 1)
+        if n == 1000:
+            f = np.round(f, 1)
         for ref in ([1.1, 1.1, 1.1], [0.9, 1.2, 1.0]):
             assert nsga2.hypervolume(f, ref) == pytest.approx(
                 moocore.hypervolume(f, ref=np.asarray(ref)), rel=1e-12, abs=1e-15)

@@ -6,6 +6,8 @@ for any number of objectives, in numpy, for use outside jit (e.g. three objectiv
 
 from __future__ import annotations
 
+import bisect
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -82,11 +84,15 @@ def spread(f: jax.Array, mask: jax.Array, *, presorted: bool = False) -> jax.Arr
         gaps = jnp.sqrt(jnp.sum(diff**2, axis=1))
         n_gaps = count - 1
     else:
-        diff = jnp.where(mask[:, None, None] & mask[None, :, None], f[:, None] - f[None, :], 0.0)
-        dist = jnp.sqrt(jnp.sum(diff**2, axis=-1))
-        dist = jnp.where(mask[:, None] & mask[None, :] & ~jnp.eye(n, dtype=bool), dist, jnp.inf)
+        # Squared distances objective by objective, (N, N) arrays column against column (an
+        # (N, N, M) difference reduced over M is ~20x slower on XLA:CPU), and the square root
+        # of the nearest one only (sqrt is monotone, so it commutes with the minimum).
+        f_valid = jnp.where(mask[:, None], f, 0.0)
+        squared = sum((f_valid[:, m, None] - f_valid[None, :, m]) ** 2 for m in range(n_obj))
+        pair = mask[:, None] & mask[None, :] & ~jnp.eye(n, dtype=bool)
+        nearest = jnp.min(jnp.where(pair, squared, jnp.inf), axis=1)
         gap_valid = mask
-        gaps = jnp.where(mask, jnp.min(dist, axis=1), 0.0)
+        gaps = jnp.where(mask, jnp.sqrt(nearest), 0.0)
         n_gaps = count
     n_gaps_safe = jnp.maximum(n_gaps, 1)
     mean_gap = jnp.sum(jnp.where(gap_valid, gaps, 0.0)) / n_gaps_safe
@@ -104,28 +110,38 @@ def _area_2d(f: np.ndarray, ref: np.ndarray) -> float:
 
 
 def _volume_3d(f: np.ndarray, ref: np.ndarray) -> float:
-    """Volume dominated by (n, 3) points that all lie strictly below `ref` (3,), in O(n^2).
+    """Volume dominated by (n, 3) points that all lie strictly below `ref` (3,), O(n log n)
+    comparisons (Beume et al. 2009's sweep, with a sorted list in place of the tree).
 
-    HSO's slices along f3 (below) computed at once: with the points ranked by f1 (columns) and
-    by f3 (rows), Y[k, i] holds f2 of the point of f3-rank k and f1-rank i (+inf elsewhere). Its
-    running minimum down the rows and then along the columns, M[k, i], is the staircase height
-    of the slice that holds the k + 1 lowest points in f3, over the f1 interval after the
-    i-th f1 value; the slice's area is sum_i width_i (ref2 - M[k, i]), its thickness the gap
-    to the next f3. One (n, n) array: ~0.1 ms for 100 points, ~20 ms for 1,000.
+    The points are swept in increasing f3; the 2-D front of those seen so far, projected on
+    (f1, f2), is kept as a staircase (f1 increasing, f2 decreasing) with its area up to ref.
+    A point the staircase dominates adds nothing; otherwise it removes the steps it dominates
+    and adds the area between its corner and the old staircase. The slab up to the next f3
+    adds area times thickness. ~3 ms for 1,000 points (the (n, n) table of HSO's slices that
+    this replaced took ~20 ms).
     """
-    n = len(f)
-    by_f1 = np.argsort(f[:, 0], kind="stable")
-    by_f3 = np.argsort(f[:, 2], kind="stable")
-    rank_f1 = np.empty(n, np.intp)
-    rank_f1[by_f1] = np.arange(n)
-    staircase = np.full((n, n), np.inf)
-    staircase[np.arange(n), rank_f1[by_f3]] = f[by_f3, 1]
-    np.minimum.accumulate(staircase, axis=0, out=staircase)
-    np.minimum.accumulate(staircase, axis=1, out=staircase)
-    widths = np.diff(np.append(f[by_f1, 0], ref[0]))
-    heights = np.diff(np.append(f[by_f3, 2], ref[2]))
-    areas = (ref[1] - np.minimum(staircase, ref[1])) @ widths  # +inf (no point yet): 0
-    return float(areas @ heights)
+    f = f[np.argsort(f[:, 2], kind="stable")]
+    thickness = np.diff(np.append(f[:, 2], ref[2])).tolist()
+    # Sentinels: a step at f1 = -inf of height ref2 (nothing dominated yet), and one at
+    # f1 = ref1 of height -inf (the end; no point removes it).
+    xs = [-np.inf, float(ref[0])]
+    ys = [float(ref[1]), -np.inf]
+    area = volume = 0.0
+    for (x, y, _), dz in zip(f.tolist(), thickness):
+        k = bisect.bisect_right(xs, x)  # xs[k - 1] <= x < xs[k]
+        if ys[k - 1] <= y:  # weakly dominated by the step at or before x
+            volume += area * dz
+            continue
+        first = k - 1 if xs[k - 1] == x else k  # a step at the same f1, higher: dominated
+        height, left, j = ys[k - 1], x, k
+        while ys[j] >= y:  # the steps after x that the point dominates
+            area += (xs[j] - left) * (height - y)
+            height, left, j = ys[j], xs[j], j + 1
+        area += (xs[j] - left) * (height - y)
+        xs[first:j] = [x]
+        ys[first:j] = [y]
+        volume += area * dz
+    return volume
 
 
 def _slices(f: np.ndarray, ref: np.ndarray) -> float:
@@ -148,7 +164,8 @@ def hypervolume(f, ref_point) -> float:
 
     Any number of objectives >= 2, minimized; numpy in float64, not jittable. Points that do
     not strictly dominate the reference point, and rows with a NaN, add nothing. Two
-    objectives: O(n log n); three: O(n^2 log n) by slicing f3 (0.25 s for 1,000 points);
+    objectives: O(n log n); three: a sweep along f3, O(n log n) comparisons (~3 ms for
+    1,000 points);
     m objectives: O(n^(m-1) log n), meant for m <= 4 and a few hundred points.
 
     Args:

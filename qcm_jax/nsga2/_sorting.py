@@ -5,7 +5,9 @@ Two paths give the same ranks:
 * two objectives: sort by (f1, f2) once, then peel fronts in a `lax.while_loop`; a point is
   on the current front when every remaining point sorted before it has a larger f2. Each peel
   is one cumulative minimum, so the cost is O(N log N + N * n_fronts) and the memory O(N);
-* any number of objectives: the N x N dominance matrix, peeled the same way (O(N^2) memory).
+* any number of objectives: the N x N dominance matrix, peeled the same way, packed 32 rows
+  to a uint32 word (O(N^2 / 32) memory, and each peel reads N^2 / 32 words instead of N^2
+  booleans).
 
 Rows that are not `active` (NaN objectives, eliminated duplicates) take no part in the sort
 and are placed on one extra front after all others, so they never dominate, never poison a
@@ -65,15 +67,59 @@ def _peel_two_objectives(
     return jnp.zeros(n, jnp.int32).at[order].set(rank_sorted), n_fronts
 
 
+WORD_BITS = 32
+
+
+def _pack_rows(flags: jax.Array) -> jax.Array:
+    """(N,) bool -> (ceil(N / 32),) uint32: bit b of word w is flags[32 w + b] (padding 0)."""
+    n_words = -(-flags.shape[0] // WORD_BITS)
+    flags = jnp.pad(flags, (0, n_words * WORD_BITS - flags.shape[0]))
+    bits = flags.reshape(n_words, WORD_BITS).astype(jnp.uint32)
+    # The bits are disjoint, so their sum is their OR.
+    return jnp.sum(bits << jnp.arange(WORD_BITS, dtype=jnp.uint32), axis=1, dtype=jnp.uint32)
+
+
+def packed_dominance(f: jax.Array, active: jax.Array) -> jax.Array:
+    """The dominance matrix of a (N, M) set, 32 dominating rows to a word.
+
+    Args:
+        f: (N, M) finite objective values.
+        active: (N,) bool; inactive rows neither dominate nor are dominated.
+
+    Returns:
+        (ceil(N / 32), N) uint32: bit b of [w, j] is set when row 32 w + b dominates row j
+        (no worse in every objective, better in one; both rows active).
+    """
+    n, n_obj = f.shape
+    n_words = -(-n // WORD_BITS)
+    pad = n_words * WORD_BITS - n
+    # Row 32 w + b of the padded set is [w, b] here; the padding rows are inactive.
+    f_rows = jnp.pad(f, ((0, pad), (0, 0))).reshape(n_words, WORD_BITS, n_obj)
+    active_rows = jnp.pad(active, (0, pad)).reshape(n_words, WORD_BITS)
+
+    # Bit by bit, one (N/32, N) comparison per objective, column against column: fused
+    # elementwise loops that write each word (an (N, N, M) comparison reduced over M, then
+    # packed, is ~20x slower on XLA:CPU). Unrolled by 8: fully unrolled runs ~20 % faster at
+    # N = 2,000 but takes twice as long to compile (~0.8 s).
+    def add_bit(bit, words):
+        row_values = lax.dynamic_index_in_dim(f_rows, bit, axis=1, keepdims=False)  # (W, M)
+        row_active = lax.dynamic_index_in_dim(active_rows, bit, axis=1, keepdims=False)
+        no_worse = row_active[:, None] & active[None, :]
+        better = jnp.zeros((n_words, n), bool)
+        for m in range(n_obj):
+            no_worse = no_worse & (row_values[:, m, None] <= f[None, :, m])
+            better = better | (row_values[:, m, None] < f[None, :, m])
+        return words | ((no_worse & better).astype(jnp.uint32) << bit.astype(jnp.uint32))
+
+    return lax.fori_loop(0, WORD_BITS, add_bit, jnp.zeros((n_words, n), jnp.uint32), unroll=8)
+
+
 def _peel_dominance_matrix(
     f: jax.Array, active: jax.Array, n_stop: int
 ) -> tuple[jax.Array, jax.Array]:
     """Front index of each active row of a (N, M) set from the dominance matrix; -1 if unranked."""
     n = f.shape[0]
-    # dominates[i, j]: row i is no worse in every objective and better in one.
-    no_worse = jnp.all(f[:, None, :] <= f[None, :, :], axis=-1)
-    better = jnp.any(f[:, None, :] < f[None, :, :], axis=-1)
-    dominates = no_worse & better & active[:, None] & active[None, :]
+    dominates = packed_dominance(f, active)
     rank = jnp.full(n, -1, jnp.int32)
 
     def cond(carry):
@@ -82,7 +128,9 @@ def _peel_dominance_matrix(
 
     def body(carry):
         remaining, rank, front, n_ranked = carry
-        dominated = jnp.any(dominates & remaining[:, None], axis=0)
+        # Row j is dominated by a remaining row when any word of its column shares a bit
+        # with the packed `remaining`.
+        dominated = jnp.any((dominates & _pack_rows(remaining)[:, None]) != 0, axis=0)
         on_front = remaining & ~dominated
         rank = jnp.where(on_front, front, rank)
         return remaining & ~on_front, rank, front + 1, n_ranked + jnp.sum(on_front, dtype=jnp.int32)
