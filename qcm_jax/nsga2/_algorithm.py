@@ -580,7 +580,7 @@ def init(
     upper = jnp.asarray(upper, dtype)
     args = tuple(args)
     probe = jax.ShapeDtypeStruct((pop_size, lower.shape[0]), lower.dtype)
-    n_obj = jax.eval_shape(lambda x: objective(x, *args), probe).shape[1]
+    n_obj = jax.eval_shape(objective, probe, *args).shape[1]  # cached per function
     blank = _blank_state(key, lower, upper, ref_point, pop_size, n_obj, options.sigma_init)
     return step(blank, objective, constraints=constraints, args=args, options=options)
 
