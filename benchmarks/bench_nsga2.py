@@ -18,8 +18,10 @@ the problem's reference point, of the final first front (ours `Result.f`, pymoo 
 The speed modes write benchmarks/results/nsga2.json and print the tables. Hypervolume there is
 the exact area (volume, for 3 objectives: `--speed-problems dtlz2`) at the suite's reference
 point ((1.1,)*m for ZDT1-3 and DTLZ2) of each run's final first front (ours: `Result.f`; pymoo:
-`res.F`), computed by the same function for both (cross-checked against pymoo's HV indicator). The suite's pymoo runs can be kept with `--pymoo-cache FILE`
-(benchmarks/results/nsga2_suite_pymoo.json holds this run's: pymoo is deterministic per seed).
+`res.F`), computed by the same function for both (cross-checked against pymoo's HV indicator).
+`--speed-only` writes benchmarks/results/nsga2_speed.json instead, the speed table alone. The
+suite's pymoo runs can be kept with `--pymoo-cache FILE` (benchmarks/results/
+nsga2_suite_pymoo.json holds this run's: pymoo is deterministic per seed).
 Times: wall-clock per generation of a whole `minimize` call (initial population included),
 minimum over seeds; our compile time is the first call minus a warm call, reported apart.
 """
