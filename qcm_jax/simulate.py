@@ -264,15 +264,16 @@ def _coefficients(vehicle: Vehicle, k_s, b_s, dt, *, hold: str, comfort: str,
     )
 
 
-def _outputs(coef: _Coefficients, xi, u, u_prev, u_next):
-    """The outputs [z̈_s, F_dyn, travel] at sample k from ξ_k and u_{k−1}, u_k, u_{k+1}."""
+def _outputs(coef: _Coefficients, xi, u, u_prev, u_next, *, damper: bool = True):
+    """The outputs [z̈_s, F_dyn, travel] at sample k from ξ_k and u_{k−1}, u_k, u_{k+1}
+    (``damper=False``: without F_dyn's tyre-damper term, which then needs neither)."""
     ys = []
     for m, (c_row, du) in enumerate(zip(coef.c, coef.du)):
         y = du * u
         for c, x in zip(c_row, xi):
             if c is not None:
                 y = y + c * x
-        if m == _FDYN:  # last: for an undamped tyre an exact zero after the same arithmetic
+        if damper and m == _FDYN:  # last: for an undamped tyre an exact zero
             y = y + coef.dv * (u_next - u_prev)
         ys.append(y)
     return ys
@@ -380,7 +381,8 @@ def lane_statistics(pack, roads, road_of, sizes, *, comfort: str = "unweighted",
         sums, (fmax, lift, tmax) = tuple(stats[:n_outputs]), stats[n_outputs:]
     else:
         coef, f_static = _unpack(pack, n_states, n_outputs, mask)
-        sums, fmax, lift, tmax = _scan_statistics(coef, f_static, roads, road_of, sizes, unroll)
+        sums, fmax, lift, tmax = _scan_statistics(coef, f_static, roads, road_of, sizes, unroll,
+                                                  damper_mask)
     # A count per lane behind a barrier: XLA divides by a broadcast scalar as a multiplication
     # by its reciprocal, in some programs and not others; this is an IEEE division everywhere.
     count = lax.optimization_barrier(
@@ -479,37 +481,71 @@ def simulate_lanes(scenario: Scenario, k_s, b_s, roads, *, n_settle: int = 0,
                      for f in got))
 
 
-def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unroll: int = 1):
+def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unroll: int = 1,
+                     damper_mask: int = 0):
     """(Σy² per output, max|F_dyn|, lift-off count, max|travel|), each ``(n_lanes,)``, by
     lax.scan.
 
     Samples outside [n_settle, n_valid) are selected away (not added as zeros), so the sums
-    are those of the measured samples exactly, whatever the length of ``roads``.
+    are those of the measured samples exactly, whatever the length of ``roads``. Two scans
+    behind one ``lax.cond``, as the native kernel's two paths: with a tyre damper in any lane,
+    the damper's terms (C's entries in ``damper_mask`` and F_dyn's u_{k+1} − u_{k−1} term, exact
+    zeros for undamped lanes); without, the undamped recurrence alone (no lookahead sample and
+    no extra carry: the paper's case runs as fast as before the damper existed).
     """
     dtype = roads.dtype
     n_settle, n_valid = sizes[0], sizes[1]
     u_t = jnp.take(roads, road_of, axis=0).T  # (T, n_lanes): each lane's own sequence
     xi0 = [-b * u_t[0] for b in coef.b1]
     threshold = -f_static
+    last = u_t.shape[0] - 1
+    zeros = jnp.zeros(road_of.shape, dtype)
+    steps = jnp.arange(u_t.shape[0], dtype=jnp.int32)
+    n = len(coef.a)
+    bare = coef._replace(c=[[None if damper_mask >> (m * n + j) & 1 else c
+                             for j, c in enumerate(row)] for m, row in enumerate(coef.c)])
 
-    def step(carry, inp):
-        xi, u_prev, sums, fmax, lift, tmax = carry
-        u, u_next, t = inp
-        on = (t >= n_settle) & (t < n_valid)
-        u_next = _next_sample(u_prev, u, u_next, t + 1 < n_valid)
-        acc, fdyn, travel = _outputs(coef, xi, u, u_prev, u_next)
+    def measure(carry, on, acc, fdyn, travel):
+        sums, fmax, lift, tmax = carry
         sums = tuple(jnp.where(on, s + y * y, s) for s, y in zip(sums, (acc, fdyn, travel)))
         fmax = jnp.where(on, jnp.maximum(fmax, jnp.abs(fdyn)), fmax)
         lift = jnp.where(on, lift + (fdyn < threshold).astype(dtype), lift)
         tmax = jnp.where(on, jnp.maximum(tmax, jnp.abs(travel)), tmax)
-        return (_advance(coef, xi, u), u, sums, fmax, lift, tmax), None
+        return sums, fmax, lift, tmax
 
-    zeros = jnp.zeros(road_of.shape, dtype)
-    init = (xi0, u_t[0], (zeros, zeros, zeros), zeros, zeros, zeros)
-    steps = jnp.arange(u_t.shape[0], dtype=jnp.int32)
-    (_, _, sums, fmax, lift, tmax), _ = lax.scan(step, init, (u_t, _ahead(u_t), steps),
-                                                 unroll=unroll)
-    return sums, fmax, lift, tmax
+    def damped():
+        def step(carry, inp):
+            xi, u_prev, stats = carry
+            u, t = inp
+            on = (t >= n_settle) & (t < n_valid)
+            # The next sample read in place (an index into the same array, not a copy).
+            u_next = lax.dynamic_index_in_dim(u_t, jnp.minimum(t + 1, last), keepdims=False)
+            u_next = _next_sample(u_prev, u, u_next, t + 1 < n_valid)
+            stats = measure(stats, on, *_outputs(coef, xi, u, u_prev, u_next))
+            return (_advance(coef, xi, u), u, stats), None
+
+        init = (xi0, u_t[0], ((zeros, zeros, zeros), zeros, zeros, zeros))
+        (_, _, stats), _ = lax.scan(step, init, (u_t, steps), unroll=unroll)
+        return stats
+
+    def undamped():
+        def step(carry, inp):
+            xi, stats = carry
+            u, t = inp
+            on = (t >= n_settle) & (t < n_valid)
+            stats = measure(stats, on, *_outputs(bare, xi, u, None, None, damper=False))
+            return (_advance(coef, xi, u), stats), None
+
+        init = (xi0, ((zeros, zeros, zeros), zeros, zeros, zeros))
+        (_, stats), _ = lax.scan(step, init, (u_t, steps), unroll=unroll)
+        return stats
+
+    if not damper_mask:
+        return damped()
+    terms = [coef.dv] + [c for m, row in enumerate(coef.c) for j, c in enumerate(row)
+                         if damper_mask >> (m * n + j) & 1]
+    any_damper = jnp.any(jnp.stack([t != 0 for t in terms]))
+    return lax.cond(any_damper, damped, undamped)
 
 
 def _ahead(u_t):
@@ -557,12 +593,13 @@ def _native_packed_jvp(static, primals, tangents):
     """Values and derivatives of the same arithmetic, through the ``lax.scan`` kernel (its
     values equal the native kernel's bit for bit, so they are not computed a second time).
     The integer inputs (road rows, step counts) have no derivative."""
-    n, m, mask, _ = static
+    n, m, mask, damper_mask = static
     pack, roads, road_of, sizes = primals
 
     def scan(pack, roads):
         coef, f_static = _unpack(pack, n, m, mask)
-        sums, fmax, lift, tmax = _scan_statistics(coef, f_static, roads, road_of, sizes)
+        sums, fmax, lift, tmax = _scan_statistics(coef, f_static, roads, road_of, sizes,
+                                                  damper_mask=damper_mask)
         return jnp.stack([*sums, fmax, lift, tmax])
 
     return jax.jvp(scan, (pack, roads), tangents[:2])
