@@ -19,6 +19,13 @@ jax.config.update("jax_enable_x64", True)
 
 
 import pytest  # noqa: E402
+from hypothesis import settings as _hypothesis_settings  # noqa: E402
+
+# CI draws the same hypothesis examples every run (a red CI is then never a fluke of one
+# run's random draws); a developer's runs stay random, to find new failing inputs.
+_hypothesis_settings.register_profile("ci", derandomize=True)
+if os.environ.get("CI"):
+    _hypothesis_settings.load_profile("ci")
 
 
 @pytest.fixture(params=[False, True], ids=["x64-off", "x64-on"])

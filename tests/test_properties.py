@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from qcm_jax.road import RoadSpec
@@ -35,7 +35,10 @@ VARIANTS = [BASE, Scenario(road=RoadSpec(k=3.5, length=30.0), speed=40.0)]
 PROPS = settings(max_examples=20, deadline=None,
                  suppress_health_check=[HealthCheck.too_slow])
 
-natural_frequency = st.floats(0.0, 10.0, allow_nan=False)
+# No suspension (0) or a physical one: a spring of f_ns ~ 1e-11 Hz (k_s ~ 1e-18 N/m) moves the
+# car by amounts whose float32 squares are subnormal, which XLA flushes to zero, and flushing is
+# not scale-invariant (hypothesis found one: the exact 2^ΔK scaling then fails by 2e-6).
+natural_frequency = st.floats(0.0, 10.0, allow_nan=False).map(lambda f: 0.0 if f < 1e-3 else f)
 damping_ratio = st.floats(0.05, 1.5, exclude_min=True, allow_nan=False)
 road_seed = st.integers(0, 2**31 - 1)
 
@@ -112,6 +115,7 @@ def test_spectral_valid_inputs_give_finite_non_negative_rms(design, seeds, speed
 
 @PROPS
 @given(design=designs, seeds=seed_pairs, delta_k=st.sampled_from([1.0, 0.5]))
+@example(design=([0.0, 0.0, 1e-3], [1.0, 1.0, 0.05]), seeds=[0, 1], delta_k=1.0)  # weakest
 def test_time_domain_rms_scales_with_road_amplitude(design, seeds, delta_k):
     k_s, b_s = _designs(*design)
     rougher = BASE._replace(road=BASE.road._replace(k=BASE.road.k + delta_k))
