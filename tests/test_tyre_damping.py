@@ -210,3 +210,15 @@ def test_tyre_damping_as_a_design_variable_in_the_objective():
         k_s, b_s = q.stiffness_damping(250.0, float(x[i, 0]), float(x[i, 1]))
         m = simulate(sc, [k_s], [b_s], [0, 1])
         np.testing.assert_allclose(f[i], [m.acc_rms.mean(), m.fdyn_rms.mean()], rtol=1e-5)
+
+
+def test_trajectories_with_a_tyre_damper_are_simulates():
+    # The full histories (wheel-load, Fig. 1) sample F_dyn as simulate does: their RMS is
+    # simulate's RMS to float32 rounding.
+    from qcm_jax.simulate import trajectories
+
+    _, _, y = trajectories(SHORT, K_S[:1], B_S[:1], [0, 2])
+    m = simulate(SHORT, K_S[:1], B_S[:1], [0, 2])
+    rms = np.sqrt(np.mean(np.asarray(y, np.float64) ** 2, axis=2))[:, 0]
+    np.testing.assert_allclose(rms[:, 1], m.fdyn_rms[:, 0], rtol=2e-6)
+    np.testing.assert_allclose(rms[:, 0], m.acc_rms[:, 0], rtol=2e-6)
