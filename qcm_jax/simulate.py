@@ -498,7 +498,6 @@ def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unrol
     u_t = jnp.take(roads, road_of, axis=0).T  # (T, n_lanes): each lane's own sequence
     xi0 = [-b * u_t[0] for b in coef.b1]
     threshold = -f_static
-    last = u_t.shape[0] - 1
     zeros = jnp.zeros(road_of.shape, dtype)
     steps = jnp.arange(u_t.shape[0], dtype=jnp.int32)
     n = len(coef.a)
@@ -518,9 +517,7 @@ def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unrol
             xi, u_prev, stats = carry
             u, t = inp
             on = (t >= n_settle) & (t < n_valid)
-            # The next sample read in place (an index into the same array, not a copy).
-            u_next = lax.dynamic_index_in_dim(u_t, jnp.minimum(t + 1, last), keepdims=False)
-            u_next = _next_sample(u_prev, u, u_next, t + 1 < n_valid)
+            u_next = _sample_after(u_t, t, u_prev, u, n_valid)
             stats = measure(stats, on, *_outputs(coef, xi, u, u_prev, u_next))
             return (_advance(coef, xi, u), u, stats), None
 
@@ -548,16 +545,12 @@ def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unrol
     return lax.cond(any_damper, damped, undamped)
 
 
-def _ahead(u_t):
-    """``u_t (T, ...)`` one sample ahead (the last row repeated: :func:`_next_sample` replaces
-    it)."""
-    return jnp.concatenate([u_t[1:], u_t[-1:]], axis=0)
-
-
-def _next_sample(u_prev, u, u_next, inside):
-    """u_{k+1} where it is a measured sample, else the road's last slope: 2u_k − u_{k−1}
-    (written (u + u) − u_prev, as the native kernel does)."""
-    return jnp.where(inside, u_next, (u + u) - u_prev)
+def _sample_after(u_t, t, u_prev, u, n_valid):
+    """u_{t+1} of ``u_t (T, ...)``, read in place (an index, not a shifted copy), where it is a
+    measured sample (t + 1 < n_valid), else the road's last slope: 2u_t − u_{t−1} (written
+    (u + u) − u_prev, as the native kernel does)."""
+    after = lax.dynamic_index_in_dim(u_t, jnp.minimum(t + 1, u_t.shape[0] - 1), keepdims=False)
+    return jnp.where(t + 1 < n_valid, after, (u + u) - u_prev)
 
 
 def _pack(coef: _Coefficients, f_static):
@@ -939,12 +932,12 @@ def _trajectory_batch(vehicle, k_s, b_s, roads, dt, *, hold, comfort, dtype):
 
     def step(carry, inp):
         xi, u_prev = carry
-        u, u_next, t = inp
-        u_next = _next_sample(u_prev, u, u_next, t + 1 < u_t.shape[0])
+        u, t = inp
+        u_next = _sample_after(u_t, t, u_prev, u, u_t.shape[0])
         return (_advance(coef, xi, u), u), jnp.stack(_outputs(coef, xi, u, u_prev, u_next), -1)
 
     steps = jnp.arange(u_t.shape[0], dtype=jnp.int32)
-    _, ys = lax.scan(step, (xi0, u_t[0]), (u_t, _ahead(u_t), steps))
+    _, ys = lax.scan(step, (xi0, u_t[0]), (u_t, steps))
     return ys  # (T, R, D, n_outputs)
 
 
