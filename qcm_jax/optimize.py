@@ -15,10 +15,12 @@ The objective is the simulator itself, traced into NSGA-II's compiled generation
 one kernel call per distinct speed, and the roads are arguments, so one compiled objective
 serves any seeds, masses and roughness. Designs with constraints are ranked feasibility-first.
 
-Beyond the paper: JAX differentiates the simulator, so each point of a two-objective front can
-take Pareto-descent steps (the min-norm combination of the two gradients, Désidéri's MGDA,
-which decreases both objectives at once); a step is kept only if the new design dominates the
-old one and stays feasible.
+Beyond the paper: each point of a two-objective front can take Pareto-descent steps (the
+min-norm combination of the two gradients, Désidéri's MGDA, which decreases both objectives at
+once); a step is kept only if the new design dominates the old one and stays feasible. JAX
+differentiates the objective (``jax.jacfwd`` of :func:`make_objective`'s function works), but
+the polish takes its gradients by central differences through the programs that simulate
+anyway (:func:`_log_gradients` says why).
 """
 
 from __future__ import annotations
@@ -533,14 +535,14 @@ def pareto_polish(problem: DesignProblem, seeds, x, f, *, rounds: int = 6,
     feasible. Two objectives only (a front of three is returned as it is).
 
     In the normalized box u = (x − lower)/(upper − lower), take the gradients g1, g2 of
-    log(f_1) and log(f_2) (forward mode: one JVP per variable for the whole set), the min-norm
-    convex combination d = −(α g1 + (1−α) g2), and try the step lengths ``steps`` along d/|d|;
-    the longest that lands on a design dominating the current one is taken. Repeated
-    ``rounds`` times; designs at a Pareto-stationary point stay where they are, and a design
-    that found no dominating step stops there (its next round would repeat the last), so each
-    round after the first takes the gradients of the designs that moved only, in blocks of
-    :data:`POLISH_BLOCK`. Candidates are evaluated by :func:`evaluate_points` (the host's
-    compiled programs).
+    log(f_1) and log(f_2) (:func:`_log_gradients`: central differences through the simulator's
+    compiled programs), the min-norm convex combination d = −(α g1 + (1−α) g2), and try the
+    step lengths ``steps`` along d/|d|; the longest that lands on a design dominating the
+    current one is taken. Repeated ``rounds`` times; designs at a Pareto-stationary point stay
+    where they are, and a design that found no dominating step stops there (its next round
+    would repeat the last), so each round after the first takes the gradients of the designs
+    that moved only. Gradients and candidates are evaluated by :func:`evaluate_points` in
+    blocks of one size (:func:`_block_statistics`): one kernel shape whatever moves.
 
     Args:
         x: ``(n, d)`` design points. f: ``(n, 2)`` their objectives (the problem's
@@ -554,20 +556,16 @@ def pareto_polish(problem: DesignProblem, seeds, x, f, *, rounds: int = 6,
     improved = np.zeros(len(x), bool)
     if len(problem.objectives) != 2 or len(x) == 0:
         return x, f, improved
-    objective, _ = make_objective(problem)
     seeds = np.atleast_1d(seeds)
-    args = objective_args(problem, seeds)
     lo, hi = problem.space.lower, problem.space.upper
-    dtype = check_dtype(problem.dtype)
     n, n_steps = len(x), len(steps)
-    grads = _polish_gradients(objective)
     active = np.ones(n, bool)  # designs whose gradient is needed: all, then those that moved
     for _ in range(rounds):
         idx = np.flatnonzero(active)
         if idx.size == 0:
             break
-        g = _blocked_gradients(grads, x[idx], args, dtype)  # (n_active, obj, var)
-        g = g * (hi - lo)  # chain rule into normalized u
+        u = (x[idx] - lo) / (hi - lo)
+        g = _log_gradients(problem, seeds, u)  # (n_active, obj, var), in u
         g1, g2 = g[:, 0], g[:, 1]
         diff = g1 - g2
         alpha = np.clip(np.einsum("ij,ij->i", g2 - g1, g2) /
@@ -578,18 +576,10 @@ def pareto_polish(problem: DesignProblem, seeds, x, f, *, rounds: int = 6,
         if not movable.any():
             break
         direction = np.where(movable[:, None], d / np.maximum(norm, 1e-30)[:, None], 0.0)
-        u = (x[idx] - lo) / (hi - lo)
         cand_u = np.clip(u[:, None, :] + np.asarray(steps)[None, :, None] * direction[:, None],
                          0.0, 1.0)
         cand_x = (lo + cand_u * (hi - lo)).reshape(idx.size * n_steps, -1)
-        # A block's candidates per call, the last padded: one kernel shape whatever moves.
-        block = POLISH_BLOCK * n_steps
-        take = np.minimum(np.arange(-(-len(cand_x) // block) * block), len(cand_x) - 1)
-        parts = [evaluate_points(problem, seeds, cand_x[take[b0:b0 + block]])
-                 for b0 in range(0, take.size, block)]
-        stats = point_statistics(problem, Metrics(*(np.concatenate(fields, axis=-1)
-                                                    [..., :len(cand_x)]
-                                                    for fields in zip(*parts))))
+        stats = _block_statistics(problem, seeds, cand_x)
         cand_f = np.stack([stats[k] for k in problem.objectives], -1).reshape(-1, n_steps, 2)
         ok = feasible(problem, cand_x, stats).reshape(-1, n_steps)
         dominates = (cand_f <= f[idx, None]).all(-1) & (cand_f < f[idx, None]).any(-1)
@@ -607,31 +597,47 @@ def pareto_polish(problem: DesignProblem, seeds, x, f, *, rounds: int = 6,
     return x, f, improved
 
 
-# Designs per call of the polish's gradient program: one compiled shape serves every round,
-# whether it moves the whole front or three designs (a JVP's cost is per design).
-POLISH_BLOCK = 16
+# Designs per call of the polish's evaluations (gradient points and candidate steps alike):
+# one compiled kernel shape serves every round, whether it moves the whole front or three
+# designs.
+POLISH_BLOCK = 96
+# The half-width of the polish's central differences, in the normalized box u ∈ [0, 1].
+POLISH_DIFFERENCE = 1e-3
 
 
-def _blocked_gradients(grads, x, args, dtype) -> np.ndarray:
-    """``grads`` of design points ``x (n, d)`` in blocks of :data:`POLISH_BLOCK` (the last
-    padded with copies of its last design); ``(n, n_obj, n_var)`` float64."""
+def _block_statistics(problem: DesignProblem, seeds, x) -> dict:
+    """:func:`point_statistics` of design points ``x (n, d)`` simulated by
+    :func:`evaluate_points` in blocks of :data:`POLISH_BLOCK` (the last padded with copies of
+    its last point); ``{metric: (n,)}`` float64."""
     n = len(x)
     take = np.minimum(np.arange(-(-n // POLISH_BLOCK) * POLISH_BLOCK), n - 1)
-    parts = [grads(jnp.asarray(x[take[b0:b0 + POLISH_BLOCK]], dtype), args)
-             for b0 in range(0, take.size, POLISH_BLOCK)]  # all dispatched before any is read
-    return np.concatenate([np.asarray(p, np.float64) for p in parts])[:n]
+    parts = [evaluate_points(problem, seeds, x[take[b0:b0 + POLISH_BLOCK]])
+             for b0 in range(0, take.size, POLISH_BLOCK)]
+    metrics = Metrics(*(np.concatenate(fields, axis=-1)[..., :n] for fields in zip(*parts)))
+    return point_statistics(problem, metrics)
 
 
-@functools.lru_cache(maxsize=8)
-def _polish_gradients(objective):
-    def log_objective(x, args):
-        return jnp.log(objective(x, args))
+def _log_gradients(problem: DesignProblem, seeds, u) -> np.ndarray:
+    """Gradients of log f (the objectives) at normalized designs ``u (n, d)`` with respect to
+    u, ``(n, n_obj, d)``: central differences of half-width :data:`POLISH_DIFFERENCE`, one-sided
+    where u is within it of a bound (the difference never leaves the box).
 
-    @jax.jit
-    def grads(x, args):
-        # Designs are independent: one JVP per variable gives every design's column at once.
-        cols = [jax.jvp(lambda z: log_objective(z, args), (x,),
-                        (jnp.zeros_like(x).at[:, j].set(1.0),))[1] for j in range(x.shape[1])]
-        return jnp.stack(cols, axis=-1)  # (n, n_obj, n_var)
-
-    return grads
+    Differences rather than JAX's forward mode: the gradient only chooses the direction of the
+    polish's steps, each kept only if the design it lands on dominates, and differences run in
+    the simulation programs already compiled (2·d simulations per design), where the JVP was a
+    program of its own (~4 s to compile on 2 cores, ~3 s to run for the paper's front). The
+    error is second order in the width inside the box (4e-5 relative on the paper's problem)
+    and first order at a bound (~2 % at f_ns = 1 Hz); a float32 objective's rounding (~1e-6
+    relative) adds ~1e-3 relative.
+    """
+    n, d = u.shape
+    h = POLISH_DIFFERENCE * np.eye(d)
+    up = np.clip(u[:, None, :] + h, 0.0, 1.0)  # (n, d, d): point j moves variable j
+    down = np.clip(u[:, None, :] - h, 0.0, 1.0)
+    lo, hi = problem.space.lower, problem.space.upper
+    pts = lo + np.concatenate([up, down], axis=1).reshape(-1, d) * (hi - lo)
+    stats = _block_statistics(problem, seeds, pts)
+    log_f = np.log(np.stack([stats[k] for k in problem.objectives], -1))
+    log_f = log_f.reshape(n, 2, d, -1)  # (design, up/down, variable, objective)
+    width = np.einsum("njj->nj", up - down)  # (n, d)
+    return np.swapaxes((log_f[:, 0] - log_f[:, 1]) / width[..., None], 1, 2)

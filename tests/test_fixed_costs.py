@@ -89,33 +89,20 @@ def test_one_to_eight_roads_share_a_program():
 def test_polish_takes_new_gradients_only_where_designs_moved(monkeypatch):
     # After the first round only the designs that moved need a gradient (one that found no
     # dominating step would repeat its round): the same front as six single rounds over every
-    # design, from fewer gradient calls, all of one shape (one compiled program). The gradient
-    # here is a stand-in, central differences of log f by simulate (float64, per design).
+    # design, from fewer simulations, all in blocks of one shape (one compiled kernel).
     problem = opt.DesignProblem(scenario=SHORT, n_seeds=2, dtype="float64")
     seeds = [0, 1]
-
-    def log_f(x):
-        stats = opt.point_statistics(problem, opt.evaluate_points(problem, seeds, x))
-        return np.log(np.stack([stats[k] for k in problem.objectives], -1))
-
     shapes = []
+    evaluate = opt.evaluate_points
 
-    def gradients(objective):
-        def grads(x, args):
-            x = np.asarray(x, np.float64)
-            shapes.append(x.shape)
-            cols = []
-            for j in range(x.shape[1]):
-                h = np.zeros_like(x)
-                h[:, j] = 1e-5
-                cols.append((log_f(x + h) - log_f(x - h)) / 2e-5)
-            return np.stack(cols, -1)
+    def counted(problem, seeds, x):
+        shapes.append(np.shape(x))
+        return evaluate(problem, seeds, x)
 
-        return grads
-
-    monkeypatch.setattr(opt, "_polish_gradients", gradients)
+    monkeypatch.setattr(opt, "evaluate_points", counted)
     x = np.stack([np.linspace(1.2, 3.5, 20), np.linspace(0.5, 0.2, 20)], -1)
-    f = np.exp(log_f(x))
+    stats = opt.point_statistics(problem, evaluate(problem, seeds, x))
+    f = np.stack([stats[k] for k in problem.objectives], -1)
     x6, f6, moved6 = opt.pareto_polish(problem, seeds, x, f, rounds=6)
     calls = len(shapes)
     x1, f1, moved1 = x, f, np.zeros(len(x), bool)
@@ -128,6 +115,26 @@ def test_polish_takes_new_gradients_only_where_designs_moved(monkeypatch):
     np.testing.assert_array_equal(moved6, moved1)
     assert calls < len(shapes) - calls  # fewer calls than six full rounds
     assert set(shapes) == {(opt.POLISH_BLOCK, 2)}
+
+
+def test_polish_gradients_are_the_derivatives():
+    # The polish's central differences against JAX's forward mode of the same objective (the
+    # spectral method: exact, cheap to differentiate), inside the box and at its bounds, where
+    # the difference is one-sided (first order in its width, so a looser tolerance: the gradient
+    # only chooses a direction).
+    problem = opt.DesignProblem(scenario=SHORT, n_seeds=2, dtype="float64", method="spectral")
+    seeds = [0, 1]
+    lo, hi = problem.space.lower, problem.space.upper
+    u = np.array([[0.3, 0.2], [0.7, 0.6], [0.0, 0.1], [0.5, 1.0]])
+    got = opt._log_gradients(problem, seeds, u)
+    objective, _ = opt.make_objective(problem)
+    args = opt.objective_args(problem, seeds)
+    x64 = lambda a: jnp.asarray(a, jnp.float64)
+    log_f = lambda z: jnp.log(objective(x64(lo) + z * x64(hi - lo), args))
+    jac = np.asarray(jax.jacfwd(log_f)(x64(u)))  # (n, obj, n, var)
+    want = np.einsum("nonv->nov", jac)
+    np.testing.assert_allclose(got[:2], want[:2], rtol=2e-4)  # O(h²): 4e-5 here, 4e-7 at h/10
+    np.testing.assert_allclose(got[2:], want[2:], rtol=3e-2)  # O(h): 1.9 % at f_ns = 1 Hz
 
 
 def test_one_road_front_only_for_its_figure():
