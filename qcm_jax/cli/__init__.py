@@ -11,6 +11,9 @@ in qcm-jax, not the user's mistake: it is reported as an internal error, one lin
 from __future__ import annotations
 
 import argparse
+import atexit
+import functools
+import gc
 import os
 import sys
 import traceback
@@ -157,8 +160,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+@functools.cache
+def _skip_final_collection() -> None:
+    """At interpreter exit, freeze the garbage collector's objects instead of collecting them:
+    one full collection of what JAX and XLA leave behind takes ~0.25 s on this 2-core machine
+    (measured: ``gc.collect()`` after a sweep, 117k objects), and interpreter shutdown runs
+    one (0.3-0.6 s from ``main``'s return to the process's end, 0.15 s with this), for
+    memory the process returns anyway. A process that lives on is not affected until it
+    exits."""
+    atexit.register(gc.freeze)
+
+
 def main(argv=None) -> int:
     """Entry point of ``qcm-jax``; returns the exit status."""
+    _skip_final_collection()
     argv = sys.argv[1:] if argv is None else list(argv)
     kernel_env = os.environ.get(native.ENV_KERNEL)  # --kernel sets it for this command only
     parser = build_parser()
