@@ -16,6 +16,7 @@ import numpy as np
 from qcm_jax import criteria, metadata, plots, scenario as sc_lib, selection, study, tables
 from qcm_jax.csv_writer import write_csv
 from qcm_jax.descriptors import road_sets
+from qcm_jax.figure_writer import FigureWriter
 from qcm_jax.files import atomic_write_text, save_figure
 from qcm_jax.road import road_grid, road_k
 from qcm_jax.serialize import write_json, write_npz
@@ -27,12 +28,23 @@ __all__ = ["reproduce"]
 PAPER_XI = (0.1, 0.3, 0.5, 0.7, 0.9)
 
 
-def _roads_figure(out: Path, settings, seed: int) -> None:
+def _roads_figure(figures: FigureWriter, out: Path, settings, seed: int) -> None:
     base = sc_lib.build_scenario(settings)
     sets = road_sets(base, [seed], [(f"K = {k}", float(k)) for k in (2, 3, 4, 5)])
     title = f"eq. 15 roads, L = {road_grid(base.road, base.speed, base.dt)[1]:.6g} m, seed {seed}"
-    save_figure(plots.plot_road_sets(sets, title=title), out / "fig5_roads.png")
-    save_figure(plots.plot_road_set_psds(sets, title=title), out / "fig5_psd.png")
+
+    def draw():
+        save_figure(plots.plot_road_sets(sets, title=title), out / "fig5_roads.png")
+        save_figure(plots.plot_road_set_psds(sets, title=title), out / "fig5_psd.png")
+
+    figures.submit(draw)
+
+
+def _sweep_figures(out: Path, sweep, base) -> None:
+    for name, fig in plots.sweep_figures(
+            sweep, road_length=base.road.length, maps=False,
+            fdyn_limit=criteria.safety_limit(base.vehicle.static_load)):
+        save_figure(fig, out / name)
 
 
 def _crossovers(fn, acc_mean):
@@ -45,7 +57,16 @@ def _crossovers(fn, acc_mean):
 
 
 def reproduce(settings: dict, out: Path, *, progress=None, command=None) -> dict:
-    """Run every part of the paper's study into ``out`` (prepared); returns the summary."""
+    """Run every part of the paper's study into ``out`` (prepared); returns the summary.
+
+    The figures are drawn on a thread of their own while the study goes on
+    (:class:`qcm_jax.figure_writer.FigureWriter`); the call returns when every file is written.
+    """
+    with FigureWriter() as figures:
+        return _reproduce(settings, out, figures, progress=progress, command=command)
+
+
+def _reproduce(settings: dict, out: Path, figures: FigureWriter, *, progress, command) -> dict:
     t0 = time.perf_counter()
     seeds = sc_lib.road_seeds(settings)
     dtype = np.float64 if settings["simulation"]["x64"] else np.float32
@@ -55,7 +76,7 @@ def reproduce(settings: dict, out: Path, *, progress=None, command=None) -> dict
                              command=command)
     meta["command_name"] = "reproduce"
 
-    _roads_figure(out, settings, int(seeds[0]))
+    _roads_figure(figures, out, settings, int(seeds[0]))
 
     # Figs. 6–7
     fn = np.linspace(0.0, 10.0, 201)
@@ -64,15 +85,13 @@ def reproduce(settings: dict, out: Path, *, progress=None, command=None) -> dict
     write_csv(out / "sweep.csv", summary_columns(sweep))
     write_npz(out / "sweep.npz", **to_npz_arrays(sweep))
     stats = {m: summarize(sweep.values[m][0, 0], axis=0) for m in ("acc_rms", "fdyn_rms")}
-    for name, fig in plots.sweep_figures(
-            sweep, road_length=base.road.length, maps=False,
-            fdyn_limit=criteria.safety_limit(base.vehicle.static_load)):
-        save_figure(fig, out / name)
+    figures.submit(_sweep_figures, out, sweep, base)
 
     # Fig. 8 and Table 5 (ours)
     o = settings["optimize"]
     grid = (o["grid_fn"], o["grid_xi"]) if min(o["grid_fn"], o["grid_xi"]) >= 2 else None
-    opt = study.optimize_study(settings, out, progress=progress, command=command, grid=grid)
+    opt = study.optimize_study(settings, out, progress=progress, command=command, grid=grid,
+                               figure_writer=figures)
     # Table 5 (the paper's own designs)
     paper = selection.paper_table5()
     evals = selection.evaluate_conditions(base, paper["k_s"], paper["b_s"], seeds,

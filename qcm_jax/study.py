@@ -20,6 +20,7 @@ from qcm_jax.csv_writer import write_csv
 from qcm_jax.metadata import run_meta
 from qcm_jax.design import DesignSpace, hardware, parse_vary, suspension_columns
 from qcm_jax.errors import InputError
+from qcm_jax.figure_writer import FigureWriter
 from qcm_jax.simulate import kernel_name
 from qcm_jax.optimize import (
     METRICS,
@@ -209,7 +210,7 @@ def _front_columns(problem, x, stats, sds, polished):
 
 def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, grid=(300, 160),
                    figures: bool = True, polish: bool | None = None, progress=None,
-                   command=None) -> dict:
+                   command=None, figure_writer=None) -> dict:
     """The ``qcm-jax optimize`` run: Pareto set, history, Fig. 8, Table 5; returns a summary.
 
     Args:
@@ -218,6 +219,8 @@ def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, gr
         resume: continue from the checkpoints in ``out``.
         grid: (n_fn, n_xi) of the reference grid sweep, or None to skip it.
         progress: optional ``callback(n)`` called per generation.
+        figure_writer: a :class:`qcm_jax.figure_writer.FigureWriter` to draw the figures on
+            (the caller closes it), or None to draw them before returning.
     """
     t_start = time.perf_counter()
     o = settings["optimize"]
@@ -305,11 +308,13 @@ def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, gr
         write_csv(out / "table5.csv", t5)
         files.atomic_write_text(out / "table5.md", _table5_markdown(t5, best, rule, base))
         if figures:
+            writer = FigureWriter(background=False) if figure_writer is None else figure_writer
             if tuple(problem.objectives) == ("acc_rms", "fdyn_rms"):
-                _pareto_figure(out, fronts, f, gf, recommended, settings, best,
-                               criteria.safety_limit(base.vehicle.static_load))
+                writer.submit(_pareto_figure, out, fronts, f, gf, recommended, settings, best,
+                              criteria.safety_limit(base.vehicle.static_load))
             else:
-                _objectives_figure(out, problem, f, gf, best, settings, main["history"])
+                writer.submit(_objectives_figure, out, problem, f, gf, best, settings,
+                              main["history"])
         meta_out = {**meta, "summary": summary}
         serialize.write_json(out / "run.json", meta_out)
         serialize.write_json(out / "meta.json", meta)
