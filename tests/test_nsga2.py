@@ -646,7 +646,7 @@ def test_lexsort_equals_jnp_lexsort_with_ties_nan_and_signed_zeros(n):
     """Radix passes up to RADIX_MAX (65,536) items, one multi-array sort above."""
     from qcm_jax.nsga2._order import lexsort as lexsort_eager
 
-    lexsort = jax.jit(lexsort_eager, static_argnames="axis")  # one compile, not one per op
+    lexsort = jax.jit(lexsort_eager, static_argnames=("axis", "bits"))  # one compile per set
 
     rng = np.random.default_rng(n)
     values = [-np.inf, -1.5, -0.0, 0.0, 0.25, 2.0, np.inf, np.nan]
@@ -663,12 +663,23 @@ def test_lexsort_equals_jnp_lexsort_with_ties_nan_and_signed_zeros(n):
         sets += [(a,), (signed,), (c, b), (a, c), (flags, c)]
     for keys in sets:
         np.testing.assert_array_equal(lexsort(keys), jnp.lexsort(keys))
+    # Integer keys declared to fit in fewer bits (front indices in [0, N], 2-bit levels),
+    # their digits shared with the neighbouring keys' bits.
+    front = rng.integers(0, n + 1, size=n).astype(np.int32)
+    front_bits = n.bit_length()
+    for keys, bits in [((c, front), (None, front_bits)),
+                       ((unsigned, -c, front), (None, None, front_bits)),
+                       ((b, front, flags), (2, front_bits, None))]:
+        np.testing.assert_array_equal(lexsort(keys, bits=bits), jnp.lexsort(keys))
     if jax.config.jax_enable_x64:
         wide = rng.choice(values, size=n)
         np.testing.assert_array_equal(lexsort((wide, b)), jnp.lexsort((wide, b)))
     rows = np.stack([a, c])
     np.testing.assert_array_equal(lexsort((rows, np.stack([b, b])), axis=1),
                                   jnp.lexsort((rows, np.stack([b, b])), axis=1))
+    fronts = np.stack([front, front[::-1]])
+    np.testing.assert_array_equal(lexsort((rows, fronts), axis=1, bits=(None, front_bits)),
+                                  jnp.lexsort((rows, fronts), axis=1))
 
 
 @pytest.mark.parametrize("n", [2, 100, 1024, 1025, 5000])

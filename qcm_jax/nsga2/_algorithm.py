@@ -208,7 +208,8 @@ def _indicators(f, violation, rank, ref_point):
 
 def _rank_and_crowd(f, violation, excluded, n_stop, has_constraints):
     rank = constrained_rank(f, violation if has_constraints else None, excluded, n_stop=n_stop)
-    return rank, crowding_distance(f, rank)
+    # Front indices lie in [0, N] (`constrained_rank`): their sorts take N.bit_length() bits.
+    return rank, crowding_distance(f, rank, max_rank=f.shape[0])
 
 
 def _default_ref_point(f):
@@ -458,7 +459,8 @@ def _step(state, args, draws: _Draws, *, objective, constraints, options):
         f_all, violation_all, excluded, n_stop, constraints is not None
     )
     eligible = ~excluded & jnp.all(jnp.isfinite(f_all), axis=1) & ~jnp.isnan(violation_all)
-    keep = survivors(rank, crowding, pop_size, options.pareto_fraction, eligible, bits_ties)
+    keep = survivors(rank, crowding, pop_size, options.pareto_fraction, eligible, bits_ties,
+                     max_rank=2 * pop_size)
 
     sigma = sigma_all[keep]
     if options.mutation == "gaussian_one_fifth":

@@ -11,7 +11,7 @@ from ._order import lexsort
 __all__ = ["crowding_distance"]
 
 
-def crowding_distance(f: jax.Array, rank: jax.Array) -> jax.Array:
+def crowding_distance(f: jax.Array, rank: jax.Array, *, max_rank: int | None = None) -> jax.Array:
     """Crowding distance of every row within its own front.
 
     As pymoo's `calc_crowding_distance`: for each objective m, the members of a front are
@@ -24,6 +24,8 @@ def crowding_distance(f: jax.Array, rank: jax.Array) -> jax.Array:
         f: (N, M) objective values; non-finite entries are read as 0, so give their rows a
             front of their own (as `constrained_rank` does) to keep them from the others.
         rank: (N,) int front index of each row.
+        max_rank: optional static bound: every rank lies in [0, max_rank] (NSGA-II's lie in
+            [0, N]), so the sort takes max_rank.bit_length() bits of it, not 32.
 
     Returns:
         (N,) crowding distances, >= 0 or +inf; larger means less crowded.
@@ -32,7 +34,8 @@ def crowding_distance(f: jax.Array, rank: jax.Array) -> jax.Array:
     f = jnp.where(jnp.isfinite(f), f, 0.0)
     values = f.T  # (M, N): one row per objective, all sorted by one call
     ranks = jnp.broadcast_to(rank, values.shape)
-    order = lexsort((values, ranks), axis=1)
+    rank_bits = None if max_rank is None else max(1, int(max_rank).bit_length())
+    order = lexsort((values, ranks), axis=1, bits=(None, rank_bits))
     v_sorted = jnp.take_along_axis(values, order, axis=1)
     r_sorted = jnp.take_along_axis(ranks, order, axis=1)
     positions = jnp.broadcast_to(jnp.arange(n), values.shape)

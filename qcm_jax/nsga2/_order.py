@@ -6,11 +6,16 @@ comparison, ~20-50 µs per sort of 200 items and ~1-3 ms per sort of 2,000, whil
 single uint32 array takes its fast built-in path (~3 µs and ~35 µs). So every sort here is a
 sort of one uint32 array:
 
-* `lexsort`: an LSD radix sort whose digit sorts are XLA's: each pass sorts
-  (16-bit digit << 16 | position) words, whose low half then says where each item came from.
-  Two passes per 32-bit key, from the last digit of the least significant key up; exactly
-  `jnp.lexsort` (stable, the total order `jnp.sort` uses for floats: -0.0 equals 0.0, every
-  NaN equal and after +inf) for up to 65,536 items (above that, one multi-array sort);
+* `lexsort`: an LSD radix sort whose digit sorts are XLA's. The keys' bits are laid end to
+  end (the primary key on top) and cut into digits as wide as the positions leave room for:
+  each pass sorts (digit << p | position) words, p = ceil(log2 N) bits, whose low bits then
+  say where each item came from. Two float32 keys of 200 items take 3 passes of 24-bit
+  digits (16-bit digits took 4); a front index declared to fit in 8 bits (`bits=`) adds 8
+  bits, not 32. Each pass is a sort, a gather of the digit and one of the order (the first
+  pass needs neither), and the kernels XLA:CPU compiles for them were a large share of a
+  generation's compile time. Exactly `jnp.lexsort` (stable, the total order `jnp.sort` uses
+  for floats: -0.0 equals 0.0, every NaN equal and after +inf) for up to 65,536 items (above
+  that, one multi-array sort);
 * `argsort_bits`, for random keys: for N <= 1024, a key's top bits and the index share one
   uint32, one pass (ties between equal top bits kept in index order, harmless for random keys).
 
@@ -57,27 +62,76 @@ def _unsigned(key: jax.Array) -> jax.Array:
     return lax.bitcast_convert_type(key, jnp.uint32) ^ jnp.uint32(1 << 31)
 
 
-def _radix_lexsort(keys, axis: int) -> jax.Array:
-    """`lexsort` for at most RADIX_MAX items along `axis`: 16-bit digit passes (see above)."""
-    keys = [jnp.moveaxis(_unsigned(k), axis, -1) for k in keys]
-    shape = keys[0].shape
+def _key_bits(keys, bits):
+    """Each key as unsigned words with the key's order, and the width of its bit field."""
+    if bits is None:
+        bits = (None,) * len(keys)
+    if len(bits) != len(keys):
+        raise ValueError(f"bits must give one width per key ({len(keys)}), got {bits!r}")
+    fields = []
+    for key, width in zip(keys, bits):
+        words = _unsigned(key)
+        full = 8 * words.dtype.itemsize
+        if width is None:
+            width = 1 if key.dtype == jnp.bool_ else full
+        elif not (jnp.issubdtype(key.dtype, jnp.integer) or key.dtype == jnp.bool_):
+            raise ValueError(f"bits: a width is only for integer keys, got dtype {key.dtype}")
+        elif not 1 <= width <= full:
+            raise ValueError(f"bits: widths lie in [1, {full}] for dtype {key.dtype}, got {width}")
+        # An integer key declared to lie in [0, 2**width) keeps its low `width` bits (the
+        # sign flip of `_unsigned` only touches the top bit, which is then always the same).
+        fields.append((words, width))
+    return fields
+
+
+def _digit(fields, low: int, high: int) -> jax.Array:
+    """Bits [low, high) of the keys laid end to end (the first key least significant), uint32."""
+    digit = None
+    offset = 0
+    for words, width in fields:
+        start, stop = max(low, offset), min(high, offset + width)
+        if start < stop:
+            part = words >> jnp.asarray(start - offset, words.dtype)  # bits [start, stop)
+            part = part & jnp.asarray((1 << (stop - start)) - 1, words.dtype)
+            part = part.astype(jnp.uint32) << jnp.uint32(start - low)
+            digit = part if digit is None else digit | part
+        offset += width
+    return digit
+
+
+def _radix_lexsort(keys, axis: int, bits) -> jax.Array:
+    """`lexsort` for at most RADIX_MAX items along `axis`: digit passes (see above)."""
+    fields = _key_bits([jnp.moveaxis(k, axis, -1) for k in keys], bits)
+    shape = fields[0][0].shape
+    n = shape[-1]
+    # Each pass sorts (digit << position_bits | position) words: as wide a digit as the
+    # positions leave room for.
+    position_bits = max(1, (n - 1).bit_length())
+    digit_bits = 32 - position_bits
+    total = sum(width for _, width in fields)
     position = lax.broadcasted_iota(jnp.uint32, shape, len(shape) - 1)
-    order = position.astype(jnp.int32)
-    for key in keys:  # least significant first, as jnp.lexsort
-        for shift in range(0, 8 * key.dtype.itemsize, 16):
-            digit = (jnp.take_along_axis(key, order, axis=-1) >> shift) & 0xFFFF
-            word = (digit.astype(jnp.uint32) << 16) | position
-            moved = (lax.sort(word, dimension=len(shape) - 1) & 0xFFFF).astype(jnp.int32)
-            order = jnp.take_along_axis(order, moved, axis=-1)
+    mask = jnp.uint32((1 << position_bits) - 1)
+    order = None
+    for low in range(0, total, digit_bits):  # least significant digit first
+        digit = _digit(fields, low, min(total, low + digit_bits))
+        if order is not None:
+            digit = jnp.take_along_axis(digit, order, axis=-1)
+        word = (digit << jnp.uint32(position_bits)) | position
+        moved = (lax.sort(word, dimension=len(shape) - 1) & mask).astype(jnp.int32)
+        order = moved if order is None else jnp.take_along_axis(order, moved, axis=-1)
     return jnp.moveaxis(order, -1, axis)
 
 
-def lexsort(keys, axis: int = -1) -> jax.Array:
+def lexsort(keys, axis: int = -1, *, bits=None) -> jax.Array:
     """`jnp.lexsort(keys, axis)`, exactly (the last key is the primary one, stable), faster.
 
     Args:
         keys: sequence of arrays of one shape; floats, integers and bools may be mixed.
         axis: the axis to sort along.
+        bits: optional widths, one per key (None: the dtype's): an integer key given a width
+            w must hold integers in [0, 2**w) (e.g. front indices, w = N.bit_length()), and
+            then takes only w bits of the radix passes' digits. Values outside that range
+            give a wrong order; nothing checks them.
 
     Returns:
         int32 indices, the shape of the keys.
@@ -85,7 +139,8 @@ def lexsort(keys, axis: int = -1) -> jax.Array:
     keys = [jnp.asarray(k) for k in keys]
     axis = axis % keys[0].ndim
     if keys[0].shape[axis] <= RADIX_MAX:
-        return _radix_lexsort(keys, axis)
+        return _radix_lexsort(keys, axis, bits)
+    _key_bits(keys, bits)  # the same checks
     index = lax.broadcasted_iota(jnp.int32, keys[0].shape, axis)
     operands = [_sortable(k) for k in reversed(keys)] + [index]
     return lax.sort(operands, dimension=axis, num_keys=len(keys), is_stable=True)[-1]

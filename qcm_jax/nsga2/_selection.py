@@ -122,6 +122,8 @@ def survivors(
     pareto_fraction: float | None = None,
     eligible: jax.Array | None = None,
     tie_bits: jax.Array | None = None,
+    *,
+    max_rank: int | None = None,
 ) -> jax.Array:
     """Indices of the `n_survive` rows kept by elitist (mu + lambda) survival.
 
@@ -144,13 +146,17 @@ def survivors(
         eligible: (N,) bool, rows that may take a quota (not invalid, not duplicates);
             the others only fill places left at the end. None: all rows.
         tie_bits: (N,) uint32 random words, or None.
+        max_rank: optional static bound: every rank lies in [0, max_rank] (NSGA-II's lie in
+            [0, N]), so the sort takes max_rank.bit_length() bits of it, not 32.
 
     Returns:
         (n_survive,) int32 indices, best first.
     """
     n = rank.shape[0]
+    rank_bits = None if max_rank is None else max(1, int(max_rank).bit_length())
     keys = (-crowding, rank) if tie_bits is None else (tie_bits, -crowding, rank)
-    order = lexsort(keys)
+    bits = (None,) * (len(keys) - 1) + (rank_bits,)
+    order = lexsort(keys, bits=bits)
     if pareto_fraction is None:
         return order[:n_survive].astype(jnp.int32)
     # Position of each sorted row within its own front.
@@ -176,5 +182,5 @@ def survivors(
     priority = jnp.where(
         chosen, 0, jnp.where(eligible_sorted, jnp.where(first_front, 2, 1), 3)
     )
-    final = lexsort((priority,))
+    final = lexsort((priority,), bits=(2,))  # priorities 0-3
     return order[final[:n_survive]].astype(jnp.int32)
