@@ -35,6 +35,7 @@ import signal
 import stat
 import subprocess
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -166,10 +167,27 @@ def recurrence(coef, roads, road_of, sizes, *, n_states: int, n_outputs: int, c_
     return call(roads, road_of, coef, sizes, threads=np.int64(threads()))
 
 
+_LOADED: dict = {}
+_LOAD_LOCK = threading.Lock()
+
+
 @functools.lru_cache(maxsize=None)
 def _library(n_states: int, n_outputs: int, c_mask: int, damper_mask: int = 0
              ) -> tuple[str, str]:
-    """Build (or find) and register the library of one system shape; its two target names."""
+    """Build (or find) and register the library of one system shape; its two target names.
+
+    Once per process and shape, whichever threads ask at once (``reproduce`` traces NSGA-II's
+    generation beside its sweep): registering a target twice is not allowed.
+    """
+    key = (n_states, n_outputs, c_mask, damper_mask)
+    with _LOAD_LOCK:
+        if key not in _LOADED:
+            _LOADED[key] = _load_library(*key)
+        return _LOADED[key]
+
+
+def _load_library(n_states: int, n_outputs: int, c_mask: int, damper_mask: int
+                  ) -> tuple[str, str]:
     defines = (f"-DQCM_N={n_states}", f"-DQCM_M={n_outputs}", f"-DQCM_CMASK={c_mask:#x}ULL",
                f"-DQCM_DMASK={damper_mask:#x}ULL")
     if defines in _FAILED:

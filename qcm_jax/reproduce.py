@@ -60,14 +60,17 @@ def reproduce(settings: dict, out: Path, *, progress=None, command=None) -> dict
     """Run every part of the paper's study into ``out`` (prepared); returns the summary.
 
     The figures are drawn on a thread of their own while the study goes on
-    (:class:`qcm_jax.figure_writer.FigureWriter`); the call returns when every file is written.
+    (:class:`qcm_jax.figure_writer.FigureWriter`), and NSGA-II's generation compiles meanwhile
+    (:func:`qcm_jax.study.compile_ahead`); the call returns when every file is written.
     """
-    with FigureWriter() as figures:
-        return _reproduce(settings, out, figures, progress=progress, command=command)
-
-
-def _reproduce(settings: dict, out: Path, figures: FigureWriter, *, progress, command) -> dict:
     t0 = time.perf_counter()
+    ahead = study.compile_ahead(settings)
+    with FigureWriter() as figures:
+        return _reproduce(settings, out, figures, ahead, t0, progress=progress, command=command)
+
+
+def _reproduce(settings: dict, out: Path, figures: FigureWriter, ahead, t0: float, *,
+               progress, command) -> dict:
     seeds = sc_lib.road_seeds(settings)
     dtype = np.float64 if settings["simulation"]["x64"] else np.float32
     base = sc_lib.build_scenario(settings)
@@ -91,7 +94,7 @@ def _reproduce(settings: dict, out: Path, figures: FigureWriter, *, progress, co
     o = settings["optimize"]
     grid = (o["grid_fn"], o["grid_xi"]) if min(o["grid_fn"], o["grid_xi"]) >= 2 else None
     opt = study.optimize_study(settings, out, progress=progress, command=command, grid=grid,
-                               figure_writer=figures)
+                               figure_writer=figures, ahead=ahead)
     # Table 5 (the paper's own designs)
     paper = selection.paper_table5()
     evals = selection.evaluate_conditions(base, paper["k_s"], paper["b_s"], seeds,

@@ -8,6 +8,7 @@ nothing that looks finished.
 
 from __future__ import annotations
 
+import threading
 import time
 from pathlib import Path
 
@@ -163,6 +164,30 @@ def run_nsga(problem, seeds, *, pop_size, n_generations, ga_seed, checkpoint: Pa
     return result, history
 
 
+def compile_ahead(settings: dict) -> threading.Thread:
+    """Start compiling the study's NSGA-II generation on a thread of its own.
+
+    The thread runs the study's NSGA-II (the same problem, population and layout as
+    :func:`optimize_study`'s) for one generation and forgets the result: what stays is the
+    compiled program, in memory (and in the compilation cache where one is on), which
+    :func:`optimize_study` then finds. XLA compiles without holding the interpreter, so a caller
+    with other work first (``reproduce``: roads, the sweep, figures) does it meanwhile. Pass the
+    thread to :func:`optimize_study` (``ahead=``), which waits for it before its own run.
+    """
+    def run():
+        o = settings["optimize"]
+        seeds = sc_lib.road_seeds(settings)
+        try:
+            optimize(problem_from_settings(settings), seeds, pop_size=o["pop"], n_generations=1,
+                     ga_seed=o["ga_seed"], layout=len(seeds))
+        except Exception:  # noqa: BLE001 - the study's own run reports whatever this was
+            pass
+
+    thread = threading.Thread(target=run, name="qcm_jax-nsga2-ahead", daemon=True)
+    thread.start()
+    return thread
+
+
 def grid_points(problem: DesignProblem, n_fn: int = 300, n_xi: int = 160) -> np.ndarray:
     """A dense grid over the problem's box, ``(N, d)``: ``n_fn × n_xi`` points for two
     variables (the first varying slowest), about as many for any other number of them."""
@@ -210,7 +235,8 @@ def _front_columns(problem, x, stats, sds, polished):
 
 def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, grid=(300, 160),
                    figures: bool = True, polish: bool | None = None, progress=None,
-                   command=None, figure_writer=None) -> dict:
+                   command=None, figure_writer=None,
+                   ahead: threading.Thread | None = None) -> dict:
     """The ``qcm-jax optimize`` run: Pareto set, history, Fig. 8, Table 5; returns a summary.
 
     Args:
@@ -221,6 +247,7 @@ def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, gr
         progress: optional ``callback(n)`` called per generation.
         figure_writer: a :class:`qcm_jax.figure_writer.FigureWriter` to draw the figures on
             (the caller closes it), or None to draw them before returning.
+        ahead: the thread of :func:`compile_ahead`, waited for before NSGA-II runs.
     """
     t_start = time.perf_counter()
     o = settings["optimize"]
@@ -237,6 +264,8 @@ def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, gr
         one = problem._replace(n_seeds=1)
         runs.append(("one_road", one, seeds[:1], CHECKPOINT_ONE_ROAD))
     fronts = {}
+    if ahead is not None:
+        ahead.join()
     for name, prob, sd_seeds, ckpt in runs:
         part_meta = {**meta, "problem": meta["problem"] + f" run={name}"}
         result, history = run_nsga(
