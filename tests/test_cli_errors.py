@@ -45,13 +45,13 @@ def test_a_bug_is_an_internal_error_not_bad_input(kind, monkeypatch, capsys, tmp
     assert not (tmp_path / "new").exists()
 
 
-@pytest.mark.parametrize("how", ["flag", "environment"])
+@pytest.mark.parametrize("how", ["flag", "flag after the command", "environment"])
 def test_debug_adds_the_traceback(how, monkeypatch, capsys):
     monkeypatch.setattr(simulate_module, "simulate", _bug(ValueError))
     argv = SIMULATE
-    if how == "flag":
+    if how.startswith("flag"):
         monkeypatch.delenv(cli.ENV_DEBUG, raising=False)
-        argv = ["--debug", *SIMULATE]
+        argv = [*SIMULATE, "--debug"] if how.endswith("command") else ["--debug", *SIMULATE]
     else:
         monkeypatch.setenv(cli.ENV_DEBUG, "1")
     assert cli.main(argv) == 1

@@ -157,6 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p, out=None)
     p.add_argument("--show", action="store_true", help="print the settings (the default)")
     p.set_defaults(handler=_cmd_config)
+    for p in sub.choices.values():  # `qcm-jax reproduce ... --debug` as well as before it
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help=argparse.SUPPRESS)
     return parser
 
 
