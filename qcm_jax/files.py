@@ -162,6 +162,10 @@ def atomic_write_text(path: PathLike, text: str, *, encoding: str = "utf-8") -> 
 def save_figure(fig: Any, path: PathLike, dpi: int = 150, **savefig_kwargs: Any) -> Path:
     """Save a matplotlib figure atomically; the format comes from the extension of ``path``.
 
+    A PNG without ``savefig_kwargs`` is drawn once (layout and rendering in one pass) and
+    written by :func:`qcm_jax.plots._png.write_png`: the pixels ``fig.savefig`` would give, in
+    less time; any other format, or any keyword, goes through ``fig.savefig``.
+
     Raises:
         ValueError: ``path`` has no extension, or matplotlib cannot write that format.
     """
@@ -173,6 +177,10 @@ def save_figure(fig: Any, path: PathLike, dpi: int = 150, **savefig_kwargs: Any)
         raise ValueError(
             f"save_figure: {final}: unknown figure format {fmt!r}; use one of {allowed}"
         )
+    if fmt == "png" and not savefig_kwargs:
+        from qcm_jax.plots._png import write_png
+
+        return atomic_write(final, lambda f: write_png(fig, f, dpi), binary=True)
     return atomic_write(
         final, lambda f: fig.savefig(f, format=fmt, dpi=dpi, **savefig_kwargs), binary=True
     )

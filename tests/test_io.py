@@ -249,22 +249,25 @@ def test_save_figure(tmp_path):
         plt.close(fig)
 
 
-def test_save_figure_failure_leaves_nothing(tmp_path, monkeypatch):
+@pytest.mark.parametrize("name", ["f.png", "f.pdf"])  # PNG: write_png; others: fig.savefig
+def test_save_figure_failure_leaves_nothing(tmp_path, monkeypatch, name):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from PIL import Image
 
     fig = plt.figure()
     try:
 
         def fail(*args, **kwargs):
-            args[0].write(b"\x89PNG partial")
+            args[1 if isinstance(args[0], Image.Image) else 0].write(b"\x89PNG partial")
             raise Boom
 
         monkeypatch.setattr(fig, "savefig", fail)
+        monkeypatch.setattr(Image.Image, "save", fail)
         with pytest.raises(Boom):
-            save_figure(fig, tmp_path / "f.png")
+            save_figure(fig, tmp_path / name)
         assert list(tmp_path.iterdir()) == []
     finally:
         plt.close(fig)

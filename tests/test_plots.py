@@ -8,6 +8,7 @@ values computed here from the inputs, not with anything the plotting code return
 from __future__ import annotations
 
 import ast
+import io
 import subprocess
 import sys
 import threading
@@ -542,6 +543,37 @@ def test_figures_in_threads(tmp_path):
     for th in threads:
         th.join()
     assert not errors
+
+
+def _decoded(data: bytes) -> np.ndarray:
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(data)).convert("RGBA"))
+
+
+def test_saved_png_has_savefigs_pixels(tmp_path):
+    # save_figure draws a PNG once and writes it itself; matplotlib's own savefig (an
+    # independent route: a layout draw, then a render) must give every pixel the same.
+    # Log axes carry mathtext labels (10^-k), drawn twice to exercise the parse cache.
+    fn, xi, acc, fdyn = _maps()
+    psd_n = np.geomspace(0.01, 4.0, 400)
+    psd = [("K = 2", psd_n, 8e-6 * (0.1 / psd_n) ** 2, 8e-6)]
+    transparent = plots.plot_history(np.arange(5), np.arange(5.0))
+    transparent.patch.set_alpha(0.0)  # keeps its alpha channel
+    figures = {
+        "psd": lambda: plots.plot_road_psd(psd),
+        "psd_again": lambda: plots.plot_road_psd(psd, title="again"),
+        "maps": lambda: plots.plot_design_maps(fn, xi, acc, fdyn, highlight=("x", 1.0, 0.3)),
+        "transparent": lambda: transparent,
+    }
+    for name, build in figures.items():
+        ours = _decoded(save_figure(build(), tmp_path / f"{name}.png").read_bytes())
+        reference = io.BytesIO()
+        build().savefig(reference, format="png", dpi=150)
+        theirs = _decoded(reference.getvalue())
+        assert ours.shape == theirs.shape, name
+        np.testing.assert_array_equal(ours, theirs, err_msg=name)
+    assert _decoded((tmp_path / "transparent.png").read_bytes())[..., 3].min() == 0
 
 
 def test_module_imports_neither_pyplot_nor_simulator():
