@@ -228,13 +228,14 @@ def road_samples_from(amplitudes, seeds, n_samples: int, *, dtype=jnp.float32,
     compiles nothing, and one road or eight share a program (a road never depends on the
     other seeds of its batch, so the padding rows change nothing).
     """
-    if key is None:
-        key = jax.random.PRNGKey(ROAD_STREAM)
     seeds = np.atleast_1d(np.asarray(seeds)).reshape(-1)
     n = seeds.size
     padded = np.pad(seeds, (0, -n % SEED_BLOCK), mode="edge") if n else seeds
-    h = _road_samples(key, jnp.asarray(padded, dtype=jnp.uint32),
-                      jnp.asarray(amplitudes, dtype), n_samples=n_samples)
+    # Host conversions and the default key made inside the program: each eager JAX operation
+    # is a small program of its own to trace and look up (~20-50 ms each in a fresh process).
+    xp = jnp if isinstance(amplitudes, jax.core.Tracer) else np
+    h = _road_samples(key, np.asarray(padded, dtype=np.uint32), xp.asarray(amplitudes, dtype),
+                      n_samples=n_samples)
     return h if padded.size == n else h[:n]
 
 
@@ -245,6 +246,7 @@ SEED_BLOCK = 8
 @functools.partial(jax.jit, static_argnames=("n_samples",))
 def _road_samples(key, seeds, amps, *, n_samples):
     # One compiled call (cached on disk by the CLI) instead of a dozen small eager ones.
+    key = jax.random.PRNGKey(ROAD_STREAM) if key is None else key
     h = synthesize(amps, road_phases(key, seeds, amps.shape[0]), n_samples)
     return jnp.concatenate([h, h[..., :1]], axis=-1)
 

@@ -289,11 +289,12 @@ def _advance(coef: _Coefficients, xi, u):
     return new
 
 
-def _lanes_vehicle(vehicle: Vehicle, shape, dtype) -> Vehicle:
+def _lanes_vehicle(vehicle: Vehicle, shape, dtype, *, xp=jnp) -> Vehicle:
     """``vehicle`` with every field an array of ``shape`` (F_stat resolved: no ``None`` leaf,
-    so every vehicle has the same tree structure and shares the compiled program)."""
+    so every vehicle has the same tree structure and shares the compiled program);
+    ``xp=np``: host arrays (the driver's, which are cut into blocks on the host)."""
     def full(x):
-        return jnp.broadcast_to(jnp.asarray(x, dtype), shape)
+        return xp.broadcast_to(xp.asarray(x, dtype), shape)
 
     return Vehicle(full(vehicle.sprung_mass), full(vehicle.unsprung_mass),
                    full(vehicle.tyre_stiffness), full(vehicle.g), full(vehicle.static_load),
@@ -409,14 +410,39 @@ _stats_program = jax.jit(lane_statistics,
 def _blocked_pack(vehicle, k_s, b_s, dt, *, hold, comfort, dtype) -> np.ndarray:
     """:func:`lane_coefficients` of ``n`` lanes (whole vectors) as blocks of
     :data:`COEF_BLOCK` through one compiled program; ``(K, n)`` on the host."""
+    return _start_pack(vehicle, k_s, b_s, dt, hold=hold, comfort=comfort, dtype=dtype)()
+
+
+def _start_pack(vehicle, k_s, b_s, dt, *, hold, comfort, dtype):
+    """:func:`_blocked_pack` dispatched: every block is started (JAX runs them
+    asynchronously) before any is read, so the host can go on (synthesize roads, trace the
+    kernel) while the exponentials run. Returns ``wait()``, which gives ``(K, n)``.
+
+    The lanes are padded once to whole blocks with copies of the last (every block a view of
+    the same host arrays); the last block's padding is computed and dropped.
+    """
     n = k_s.shape[0]
-    parts = []
-    for b0 in range(0, n, COEF_BLOCK):
-        take = np.minimum(np.arange(b0, b0 + COEF_BLOCK), n - 1)
-        veh = Vehicle(*(np.asarray(f)[take] for f in vehicle))
-        parts.append(np.asarray(_coef_program(veh, k_s[take], b_s[take], dt, hold=hold,
-                                              comfort=comfort, dtype=dtype)))
-    return np.concatenate(parts, axis=1)[:, :n]
+    padded = _round_up(n, COEF_BLOCK)
+
+    def lanes(x):
+        x = np.asarray(x)
+        if padded > n:
+            x = np.concatenate([x, np.broadcast_to(x[-1:], (padded - n,))])
+        return np.ascontiguousarray(x)
+
+    veh, k_s, b_s = Vehicle(*(lanes(f) for f in vehicle)), lanes(k_s), lanes(b_s)
+    parts = [_coef_program(Vehicle(*(f[b0 : b0 + COEF_BLOCK] for f in veh)),
+                           k_s[b0 : b0 + COEF_BLOCK], b_s[b0 : b0 + COEF_BLOCK], dt, hold=hold,
+                           comfort=comfort, dtype=dtype)
+             for b0 in range(0, padded, COEF_BLOCK)]
+
+    def wait() -> np.ndarray:
+        out = np.empty((parts[0].shape[0], padded), parts[0].dtype)
+        for b, part in enumerate(parts):
+            out[:, b * COEF_BLOCK : (b + 1) * COEF_BLOCK] = np.asarray(part)
+        return out[:, :n]
+
+    return wait
 
 
 def _blocked_run(vehicle, k_s, b_s, road_of, roads, sizes, dt, *, hold, comfort, dtype,
@@ -473,7 +499,8 @@ def simulate_lanes(scenario: Scenario, k_s, b_s, roads, *, n_settle: int = 0,
     t_buf = step_bucket(roads.shape[1])
     table = np.pad(roads, ((0, 0), (0, t_buf - roads.shape[1])))
     run = _runner(scenario.hold, scenario.comfort, dtype, kernel, 1, None)
-    got = run(_lanes_vehicle(scenario.vehicle, (n_designs,), dtype), np.asarray(k_s, dtype),
+    got = run(_lanes_vehicle(scenario.vehicle, (n_designs,), dtype, xp=np),
+              np.asarray(k_s, dtype),
               np.asarray(b_s, dtype), (flat // n_designs).astype(np.int32), table,
               np.array([n_settle, roads.shape[1]], np.int32), np.asarray(scenario.dt, dtype),
               index=design)
@@ -886,11 +913,12 @@ def _chunked(run, scenario: Scenario, k_s, b_s, seeds, dtype, max_batch: int, on
     total = n_roads * n_designs
     out = [np.empty(total, dtype) for _ in Metrics._fields[:-1]] + [np.empty(total, np.int32)]
     table_key, table = None, None
-    pack_all = None
+    pack_all = pending = None
     if plan.chunks > 1 and n_designs <= MAX_SHARED_DESIGNS:  # every chunk's designs, once
-        pack_all = _blocked_pack(_lanes_vehicle(scenario.vehicle, (n_designs,), dtype), k_s,
-                                 b_s, dt, hold=scenario.hold, comfort=scenario.comfort,
-                                 dtype=dtype)
+        # started now, read once the first chunk's roads are made (they overlap)
+        pending = _start_pack(_lanes_vehicle(scenario.vehicle, (n_designs,), dtype, xp=np),
+                              k_s, b_s, dt, hold=scenario.hold, comfort=scenario.comfort,
+                              dtype=dtype)
     for c in range(plan.chunks):
         i0 = c * plan.lanes
         n_real = min(plan.lanes, total - i0)
@@ -901,11 +929,12 @@ def _chunked(run, scenario: Scenario, k_s, b_s, seeds, dtype, max_batch: int, on
             rows = _pad(seeds[r0 : r0 + plan.rows], plan.rows)
             table_key, table = r0, _road_buffer(scenario, rows, dtype, t_buf)
         road_of = (road - r0).astype(np.int32)
-        if pack_all is None:  # each design's exponential once, however many roads
+        if pending is None:  # each design's exponential once, however many roads
             uniq, index = np.unique(design, return_inverse=True)
-            vehicle = _lanes_vehicle(scenario.vehicle, (len(uniq),), dtype)
+            vehicle = _lanes_vehicle(scenario.vehicle, (len(uniq),), dtype, xp=np)
             got = run(vehicle, k_s[uniq], b_s[uniq], road_of, table, sizes, dt, index=index)
         else:
+            pack_all = pending() if pack_all is None else pack_all
             got = run(None, None, None, road_of, table, sizes, dt, pack=pack_all[:, design])
         for o, f in zip(out, got):
             o[i0 : i0 + n_real] = distributed.to_host(f)[:n_real]
