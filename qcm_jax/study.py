@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -264,6 +265,11 @@ def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, gr
         one = problem._replace(n_seeds=1)
         runs.append(("one_road", one, seeds[:1], CHECKPOINT_ONE_ROAD))
     fronts = {}
+    # The reference grid does not depend on NSGA-II, which keeps about one core busy: the
+    # grid's simulations run beside it.
+    background = ThreadPoolExecutor(1, "qcm_jax-grid")
+    grid_job = None if grid is None else background.submit(grid_front, problem, seeds, *grid)
+    background.shutdown(wait=False)  # the thread ends with its one job
     if ahead is not None:
         ahead.join()
     for name, prob, sd_seeds, ckpt in runs:
@@ -283,8 +289,8 @@ def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, gr
     polished = np.zeros(len(x), bool)
     hv_info = {}
     ref_grid = gf = None
-    if grid is not None:
-        _, gf, n_grid = grid_front(problem, seeds, *grid)
+    if grid_job is not None:
+        _, gf, n_grid = grid_job.result()
         if len(gf):
             ref_grid = gf.max(axis=0) * 1.1
             hv_info.update(grid_designs=int(n_grid), grid_front_points=int(len(gf)),
