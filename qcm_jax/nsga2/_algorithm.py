@@ -498,6 +498,43 @@ def _record(state):
     return state.generation, state.hypervolume, state.n_fronts, state.spread
 
 
+# The fields a chunk stacks, generation by generation (the bounds never change).
+_STACKED = tuple(name for name in State._fields if name not in ("lower", "upper"))
+
+
+def _pack(state: State) -> tuple[jax.Array, ...]:
+    """The state's changing fields as one flat vector per dtype (float, int32, uint32).
+
+    A scan that stacks three arrays per generation, not fourteen, compiles three kernels to
+    write them, not fourteen (and as many to allocate). Bitcasting all to one uint32 vector
+    cost a kernel per bitcast on XLA:CPU.
+    """
+    groups: dict = {}
+    for name in _STACKED:
+        value = getattr(state, name)
+        groups.setdefault(value.dtype, []).append(value.reshape(-1))
+    return tuple(jnp.concatenate(groups[dtype]) for dtype in sorted(groups, key=str))
+
+
+def _unpack(packed: Any, like: State) -> State:
+    """`_pack`ed rows, (k, n_values) each, back to a State of (k, ...) numpy arrays, on the
+    host; `like` gives the fields' shapes and dtypes, and the bounds."""
+    dtypes = sorted({getattr(like, name).dtype for name in _STACKED}, key=str)
+    packed = {dtype: np.asarray(rows) for dtype, rows in zip(dtypes, packed)}
+    k = next(iter(packed.values())).shape[0]
+    fields, offset = {}, dict.fromkeys(dtypes, 0)
+    for name in State._fields:
+        value = getattr(like, name)
+        shape = (k, *value.shape)
+        if name not in _STACKED:
+            fields[name] = np.broadcast_to(np.asarray(value), shape)
+            continue
+        start = offset[value.dtype]
+        fields[name] = packed[value.dtype][:, start:start + value.size].reshape(shape)
+        offset[value.dtype] = start + value.size
+    return State(**fields)
+
+
 @partial(jax.jit, static_argnames=("pop_size", "n_var", "options"))
 def _chunk_draws(key_data, *, pop_size, n_var, options) -> _Draws:
     """The randomness of CHUNK generations, (CHUNK, ...) each, along the key chain they follow.
@@ -519,7 +556,8 @@ def _chunk_draws(key_data, *, pop_size, n_var, options) -> _Draws:
 
 @partial(jax.jit, static_argnames=("objective", "constraints", "options"))
 def _run_chunk(state, n_active, draws, args, *, objective, constraints, options):
-    """Run min(n_active, CHUNK) generations; returns (last state, every state stacked)."""
+    """Run min(n_active, CHUNK) generations; returns (last state, every state `_pack`ed,
+    (CHUNK, n_values) per dtype: `_unpack` them)."""
 
     def body(state, xs):
         i, draws = xs
@@ -530,7 +568,7 @@ def _run_chunk(state, n_active, draws, args, *, objective, constraints, options)
             lambda s: s,
             state,
         )
-        return state, state
+        return state, _pack(state)
 
     return lax.scan(body, state, (jnp.arange(CHUNK), draws))
 

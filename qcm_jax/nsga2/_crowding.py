@@ -37,23 +37,39 @@ def crowding_distance(f: jax.Array, rank: jax.Array, *, max_rank: int | None = N
     rank_bits = None if max_rank is None else max(1, int(max_rank).bit_length())
     order = lexsort((values, ranks), axis=1, bits=(None, rank_bits))
     v_sorted = jnp.take_along_axis(values, order, axis=1)
-    r_sorted = jnp.take_along_axis(ranks, order, axis=1)
+    r_sorted = jnp.asarray(rank)[order]
     positions = jnp.broadcast_to(jnp.arange(n), values.shape)
     front_changes = r_sorted[:, 1:] != r_sorted[:, :-1]
     edge = jnp.ones((n_obj, 1), bool)
     is_first = jnp.concatenate([edge, front_changes], axis=1)
     is_last = jnp.concatenate([front_changes, edge], axis=1)
-    # Sorted by (front, value): a front's extremes sit at its first and last positions.
-    first_position = lax.cummax(jnp.where(is_first, positions, 0), axis=1)
-    last_position = lax.cummin(jnp.where(is_last, positions, n - 1), axis=1, reverse=True)
-    span = (jnp.take_along_axis(v_sorted, last_position, axis=1)
-            - jnp.take_along_axis(v_sorted, first_position, axis=1))
-    gap = jnp.roll(v_sorted, -1, axis=1) - jnp.roll(v_sorted, 1, axis=1)
+    # Sorted by (front, value): a front's extremes sit at its first and last positions. Both
+    # from one running maximum (each is a few kernels on XLA:CPU): the last position is the
+    # running maximum of the reversed rows, counted from the end.
+    marks = jnp.concatenate([
+        jnp.where(is_first, positions, 0),
+        jnp.where(is_last, n - 1 - positions, 0)[:, ::-1],
+    ])
+    running = lax.cummax(marks, axis=1)
+    first_position = running[:n_obj]
+    last_position = n - 1 - running[n_obj:, ::-1]
+    ends = jnp.take_along_axis(v_sorted, jnp.concatenate([last_position, first_position], axis=1),
+                               axis=1)
+    span = ends[:, :n] - ends[:, n:]
+    # Neighbours' difference; the ends of each row are a front's extremes, overwritten below.
+    if n >= 3:
+        gap = jnp.pad(v_sorted[:, 2:] - v_sorted[:, :-2], ((0, 0), (1, 1)))
+    else:  # every row is an extreme
+        gap = jnp.zeros_like(v_sorted)
     interior = gap / jnp.where(span > 0, span, 1.0)
     contribution = jnp.where(span > 0, jnp.where(is_first | is_last, jnp.inf, interior), 0.0)
     small_front = (last_position - first_position) < 2
     contribution = jnp.where(small_front, jnp.inf, contribution)
-    distance = jnp.zeros(n, f.dtype)
-    for m in range(n_obj):  # objective by objective, as the sum is defined
-        distance = distance.at[order[m]].add(contribution[m])
+    # Back to row order (one scatter for all objectives), then summed objective by objective,
+    # as the sum is defined.
+    objective = jnp.broadcast_to(jnp.arange(n_obj)[:, None], values.shape)
+    unsorted = jnp.zeros(values.shape, f.dtype).at[objective, order].add(contribution)
+    distance = unsorted[0]
+    for m in range(1, n_obj):
+        distance = distance + unsorted[m]
     return distance / n_obj

@@ -32,6 +32,7 @@ from ._algorithm import (
     _advance,
     _blank_state,
     _record,
+    _unpack,
 )
 from ._indicators import hypervolume
 
@@ -311,7 +312,7 @@ def minimize(
     pending = None
     while start < n_generations and not stopped:
         n_active = min(CHUNK, n_generations - start)
-        last, stacked = pending or _advance(state, n_active, args, **statics)
+        last, packed = pending or _advance(state, n_active, args, **statics)
         pending = None
         following = start + n_active
         if following < n_generations:
@@ -320,6 +321,7 @@ def minimize(
             # `hypervolume`, so starting it from the device's NaN changes nothing; a callback
             # that stops the run leaves it unused.
             pending = _advance(last, min(CHUNK, n_generations - following), args, **statics)
+        stacked = _unpack(packed, last)  # numpy; waits for this chunk only
         if n_obj > 2:
             stacked = _with_hypervolume(stacked, n_active)
             # The padded steps repeat the last active one, which is the chunk's last state.
@@ -329,9 +331,8 @@ def minimize(
             chunk_records = [np.asarray(r)[:n_active] for r in _record(stacked)]
             steps.extend(zip(*chunk_records))
         else:
-            host = State(*(np.asarray(a) for a in stacked))
             for i in range(n_active):
-                state_i = State(*(a[i] for a in host))
+                state_i = State(*(a[i] for a in stacked))
                 steps.append(_record(state_i))
                 if int(state_i.generation) >= 1 and callback(int(state_i.generation), state_i):
                     state = State(*(jnp.asarray(a) for a in state_i))

@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from ._columns import all_columns, any_columns
 from ._order import argsort_bits, lexsort
 
 __all__ = ["binary_tournament", "mating_pairs", "duplicate_rows", "survivors"]
@@ -50,18 +51,22 @@ def tournament_from_bits(
     order, harmless at the key widths used, see `argsort_bits`); the top bit of row 2 is the
     coin of tournament i's tie.
     """
-    n = f.shape[0]
-    permutations = argsort_bits(bits[:2])
-    a, b = permutations.reshape(n, 2).T
+    n, n_obj = f.shape
+    # The two permutations laid end to end: tournament i is competitor 2i against 2i + 1.
+    competitors = argsort_bits(bits[:2]).reshape(n, 2)
+    a, b = competitors[:, 0], competitors[:, 1]
     coin = (bits[2] >> 31) == 1
-    valid = jnp.all(jnp.isfinite(f), axis=1) & ~jnp.isnan(violation)
+    valid = all_columns(jnp.isfinite(f)) & ~jnp.isnan(violation)
     cv = jnp.where(valid, violation, jnp.inf)
-    cv_a, cv_b = cv[a], cv[b]
+    # One gather of everything a tournament reads (one kernel, not six).
+    table = jnp.concatenate([f, cv[:, None], crowding[:, None]], axis=1)
+    pairs = table[competitors]  # (n, 2, n_obj + 2)
+    f_a, f_b = pairs[:, 0, :n_obj], pairs[:, 1, :n_obj]
+    cv_a, cv_b = pairs[:, 0, n_obj], pairs[:, 1, n_obj]
+    c_a, c_b = pairs[:, 0, n_obj + 1], pairs[:, 1, n_obj + 1]
     by_violation = jnp.where(cv_a == cv_b, coin, cv_a < cv_b)
-    f_a, f_b = f[a], f[b]
-    a_dominates = jnp.all(f_a <= f_b, axis=1) & jnp.any(f_a < f_b, axis=1)
-    b_dominates = jnp.all(f_b <= f_a, axis=1) & jnp.any(f_b < f_a, axis=1)
-    c_a, c_b = crowding[a], crowding[b]
+    a_dominates = all_columns(f_a <= f_b) & any_columns(f_a < f_b)
+    b_dominates = all_columns(f_b <= f_a) & any_columns(f_b < f_a)
     by_crowding = jnp.where(c_a == c_b, coin, c_a > c_b)
     by_dominance = a_dominates | (~b_dominates & by_crowding)
     a_wins = jnp.where((cv_a > 0) | (cv_b > 0), by_violation, by_dominance)
