@@ -118,19 +118,24 @@ def test_reproduce_writes_everything(paper_run):
 
 def test_nsga_objective_is_simulate_bit_for_bit():
     # NSGA-II's objective traces the simulator (each design × road one lane of the kernel):
-    # the numbers of simulate itself, bit for bit.
+    # the numbers of simulate itself, bit for bit, at the paper's population and roads (each
+    # design's recurrence computed once for its 8 roads: computed per lane, inside the
+    # objective's program, 13 of these 100 designs differed in the last bits).
     import jax
 
     from qcm_jax.simulate import simulate
     from qcm_jax.vehicle import stiffness_damping
 
     short = Scenario(road=RoadSpec(length=40.0))
-    problem = DesignProblem(scenario=short, n_seeds=3)
-    x = jnp.array([[1.3, 0.25], [2.2, 0.6], [3.7, 0.11]], jnp.float32)
-    args = objective_args(problem, [0, 1, 2])
+    seeds = list(range(8))
+    problem = DesignProblem(scenario=short, n_seeds=len(seeds))
+    rng = np.random.default_rng(0)
+    x = jnp.asarray(np.stack([rng.uniform(1, 4, 100), rng.uniform(0.1, 0.9, 100)], -1),
+                    jnp.float32)
+    args = objective_args(problem, seeds)
     traced, _ = make_objective(problem)
     b = np.asarray(jax.jit(traced)(x, args))
     k_s, b_s = stiffness_damping(250.0, np.asarray(x[:, 0]), np.asarray(x[:, 1]))  # float32
-    m = simulate(short, k_s, b_s, [0, 1, 2])
+    m = simulate(short, k_s, b_s, seeds)
     np.testing.assert_array_equal(b[:, 0], np.asarray(jnp.mean(m.acc_rms, axis=0)))
     np.testing.assert_array_equal(b[:, 1], np.asarray(jnp.mean(m.fdyn_rms, axis=0)))
