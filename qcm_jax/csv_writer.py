@@ -42,6 +42,7 @@ _PLAIN_FLOAT_FORMAT = re.compile(r"%[-+ #0]*\d*(?:\.\d*)?[eEfFgG]\Z")
 # the delimiter, the quote character, the line terminator); such cells go through it.
 _CSV_SPECIAL = (",", '"', "\r", "\n", "\0")
 _CSV_BLOCK_ROWS = 1 << 16  # rows formatted at a time: bounds the memory of the text
+_UNIQUE_PROBE = 1024  # a column's first cells, to guess whether it has few distinct values
 
 
 def _csv_format_array(arr: np.ndarray, float_format: str) -> list[str]:
@@ -57,7 +58,8 @@ def _csv_format_array(arr: np.ndarray, float_format: str) -> list[str]:
 
 
 def _csv_column_cells(arr: np.ndarray, float_format: str) -> list[str]:
-    """The cells of a 1-D column, formatting each run of equal values once."""
+    """The cells of a 1-D column, formatting each run of equal values once (or each distinct
+    value once, for a column of few values that do not come in runs)."""
     kind, size = arr.dtype.kind, arr.dtype.itemsize
     if arr.size < 64 or not (kind in "iubU" or (kind == "f" and size <= 8)):
         return _csv_format_array(arr, float_format)
@@ -65,10 +67,16 @@ def _csv_column_cells(arr: np.ndarray, float_format: str) -> list[str]:
     # long runs (an axis repeated over the others, a constant column).
     bits = arr if kind == "U" else arr.view(f"u{size}")
     starts = np.flatnonzero(np.concatenate(([True], bits[1:] != bits[:-1])))
-    if len(starts) > arr.size // 4:
-        return _csv_format_array(arr, float_format)
-    texts = np.asarray(_csv_format_array(arr[starts], float_format), dtype=object)
-    return np.repeat(texts, np.diff(np.append(starts, arr.size))).tolist()
+    if len(starts) <= arr.size // 4:
+        texts = np.asarray(_csv_format_array(arr[starts], float_format), dtype=object)
+        return np.repeat(texts, np.diff(np.append(starts, arr.size))).tolist()
+    # An inner axis repeated over the outer ones (the sweep's ξ): few distinct values, no runs.
+    if np.unique(bits[:_UNIQUE_PROBE]).size <= _UNIQUE_PROBE // 4:
+        _, first, inverse = np.unique(bits, return_index=True, return_inverse=True)
+        if first.size <= arr.size // 4:
+            texts = np.asarray(_csv_format_array(arr[first], float_format), dtype=object)
+            return texts[inverse].tolist()
+    return _csv_format_array(arr, float_format)
 
 
 def _csv_quote(cell: str) -> str:

@@ -111,3 +111,25 @@ def test_no_columns(tmp_path):
     csv_writer.write_csv(tmp_path / "new.csv", {})
     _reference_csv(tmp_path / "ref.csv", [], [])
     assert (tmp_path / "new.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()
+
+
+@pytest.mark.parametrize("float_format", ["%.10g", "%g", "%.3E", "%.2f", "%+.4g", "%.17g"])
+def test_periodic_columns_byte_identical(tmp_path, float_format):
+    # An inner axis repeated over the outer ones (a sweep's ξ): few values, no runs; each
+    # distinct value is formatted once. A column whose start repeats and whose rest does not
+    # must come out as well.
+    rng = np.random.default_rng(3)
+    base = rng.standard_normal(37) * 10.0 ** rng.integers(-8, 8, 37)
+    base[:4] = [np.nan, -0.0, 0.0, np.inf]
+    n = 5000
+    late = np.tile(base, n // 37 + 1)[:n]
+    late[2000:] = rng.standard_normal(n - 2000)
+    columns = {"f64": np.tile(base, n // 37 + 1)[:n],
+               "f32": np.tile(base.astype(np.float32), n // 37 + 1)[:n],
+               "int": np.tile(np.arange(-3, 4), n // 7 + 1)[:n],
+               "text": np.tile(np.array(_WORDS), n // len(_WORDS) + 1)[:n],
+               "late": late}
+    csv_writer.write_csv(tmp_path / "new.csv", columns, float_format=float_format)
+    _reference_columns(tmp_path / "ref.csv", columns, float_format)
+    assert (tmp_path / "new.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()
+
