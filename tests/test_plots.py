@@ -598,3 +598,20 @@ def test_module_imports_neither_pyplot_nor_simulator():
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False
     )
     assert done.returncode == 0, done.stdout + done.stderr
+
+
+@pytest.mark.slow  # a fresh process that imports JAX and compiles a sweep: ~5 CPU seconds
+def test_commands_without_figures_do_not_import_matplotlib(tmp_path):
+    # A sweep told --no-figures never loads matplotlib (nor PIL): the plot modules are
+    # imported only where a figure is drawn (optimize and reproduce import them lazily too).
+    code = (
+        "import sys; from qcm_jax.cli import main; "
+        f"code = main(['sweep', '--fn', '1', '2', '--xi', '0.2', '--seeds', '1', '--length', "
+        f"'20', '--no-figures', '--quiet', '--out', {str(tmp_path / 's')!r}]); "
+        "loaded = sorted(m for m in sys.modules if m.split('.')[0] in ('matplotlib', 'PIL')); "
+        "print(code, loaded); sys.exit(code or bool(loaded))"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=False
+    )
+    assert done.returncode == 0, done.stdout + done.stderr

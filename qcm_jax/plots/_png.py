@@ -5,11 +5,12 @@ the layout, then again, with the layout switched off, to render. Drawing once wi
 canvas runs the layout engine at the start of that draw, then renders: the same layout, the
 same pixels, one pass over the artists fewer. Two more costs go:
 
-- Agg renderers each make their own mathtext parser, whose parse cache is per instance, so
-  every figure parsed its log-axis labels (``10⁻⁵`` as mathtext) again; one parser per thread
-  serves all figures drawn in that thread. A parse depends only on the string, dpi, font
-  properties and antialiasing (its cache key); it holds the thread's FreeType fonts, which
-  matplotlib keeps per thread, hence one parser per thread rather than one for all.
+- A canvas makes a renderer for its figure, and text metrics and mathtext parses (log-axis
+  labels such as ``10⁻⁵``) are cached per renderer, so every figure measured and parsed its
+  texts anew. Here each thread keeps one renderer per pixel size and dpi, cleared before each
+  draw as a canvas clears its own between redraws: figures drawn one after another reuse what
+  earlier ones measured (a cached value depends only on the text, font properties and dpi).
+  Per thread, because the cached parses hold that thread's FreeType fonts.
 - The figure's background is opaque, so the alpha channel is 255 everywhere: the PNG is written
   as RGB (the same pixels, a quarter less data) at zlib level 1 rather than 6 (encoding 30–50 %
   faster; the files come out between 8 % smaller and 9 % larger than matplotlib's RGBA at 6).
@@ -25,15 +26,30 @@ from typing import BinaryIO
 
 import matplotlib as mpl
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg
 from matplotlib.figure import Figure
 from PIL import Image, PngImagePlugin
 
 __all__ = ["write_png"]
 
 COMPRESS_LEVEL = 1
-# Per thread: a parse holds the thread's FreeType fonts, which are not safe to share.
+RENDERERS_KEPT = 4  # per thread: the figures of a run come in a few sizes
 _local = threading.local()
+
+
+class _Canvas(FigureCanvasAgg):
+    """An Agg canvas that draws with its thread's renderer of the figure's size and dpi."""
+
+    def get_renderer(self):
+        w, h = self.get_width_height(physical=True)
+        key = (w, h, self.figure.dpi)
+        kept = _local.__dict__.setdefault("renderers", {})
+        if key not in kept:
+            if len(kept) >= RENDERERS_KEPT:
+                kept.pop(next(iter(kept)))
+            kept[key] = RendererAgg(w, h, self.figure.dpi)
+        self.renderer = kept[key]
+        return self.renderer
 
 
 def write_png(fig: Figure, file: BinaryIO, dpi: float) -> None:
@@ -42,13 +58,9 @@ def write_png(fig: Figure, file: BinaryIO, dpi: float) -> None:
     The figure's dpi and its own canvas are put back afterwards, as ``savefig`` does.
     """
     original, figure_dpi = fig.canvas, fig.dpi
-    canvas = FigureCanvasAgg(fig)
+    canvas = _Canvas(fig)
     try:
         fig.dpi = dpi
-        renderer = canvas.get_renderer()
-        if getattr(_local, "mathtext", None) is None:
-            _local.mathtext = renderer.mathtext_parser
-        renderer.mathtext_parser = _local.mathtext
         canvas.draw()
         rgba = np.asarray(canvas.buffer_rgba())
         image = Image.fromarray(rgba[..., :3] if rgba[..., 3].min() == 255 else rgba)
