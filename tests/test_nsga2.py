@@ -682,6 +682,20 @@ def test_lexsort_equals_jnp_lexsort_with_ties_nan_and_signed_zeros(n):
                                   jnp.lexsort((rows, fronts), axis=1))
 
 
+def test_subset_order_of_the_pair_order_is_the_subsets_lexsort():
+    # The survivors' (f1, f2) order, taken from their parents' and offspring's sort, against
+    # jnp.lexsort of the survivors alone: ties, NaN rows and signed zeros, rows in any order.
+    from qcm_jax.nsga2._order import pair_order, subset_order
+
+    rng = np.random.default_rng(5)
+    values = np.array([-np.inf, -1.5, -0.0, 0.0, 0.25, 2.0, np.inf, np.nan], np.float32)
+    f = rng.choice(values, size=(200, 2))
+    f[::7] = f[0]  # runs of equal rows
+    rows = rng.permutation(200)[:100]
+    got = jax.jit(lambda f, rows: subset_order(pair_order(f), rows))(f, rows)
+    np.testing.assert_array_equal(got, jnp.lexsort((f[rows, 1], f[rows, 0])))
+
+
 @pytest.mark.parametrize("n", [2, 100, 1024, 1025, 5000])
 def test_argsort_bits_is_a_stable_argsort_of_the_top_bits(n):
     from qcm_jax.nsga2._order import PACKED_MAX, argsort_bits

@@ -17,9 +17,10 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from ._columns import all_columns, any_columns
 from ._crowding import crowding_distance
-from ._indicators import hypervolume_2d, spread
-from ._order import lexsort
+from ._indicators import indicators_of_sorted_pairs, spread
+from ._order import lexsort, pair_order, subset_order
 from ._random import THREEFRY_UNROLLED
 from ._selection import duplicate_rows, mating_pairs, survivors, tournament_from_bits
 from ._sorting import constrained_rank
@@ -184,37 +185,42 @@ def _evaluate(x, objective, constraints, args):
     return f, jnp.sum(jnp.maximum(g, 0.0), axis=1)
 
 
-def _count_distinct(rank):
-    """Number of distinct front indices; ranks lie in [0, 2 * pop] by construction."""
+def _count_distinct(rank, ascending):
+    """Number of distinct front indices; ranks lie in [0, 2 * pop] by construction.
+    ascending: the ranks are sorted (plain NSGA-II's survivors are)."""
+    if ascending:
+        return 1 + jnp.sum(rank[1:] != rank[:-1], dtype=jnp.int32)
     present = jnp.zeros(2 * rank.shape[0] + 1, bool).at[rank].set(True)
     return jnp.sum(present, dtype=jnp.int32)
 
 
-def _indicators(f, violation, rank, ref_point):
-    valid = jnp.all(jnp.isfinite(f), axis=1)
+def _indicators(f, violation, rank, ref_point, order=None, ascending=False):
+    """(hypervolume, n_fronts, spread) of a population; order: its (f1, f2) order when
+    the caller has it (two objectives), ascending: its ranks are sorted."""
+    valid = all_columns(jnp.isfinite(f))
     feasible = valid & (violation <= 0)
-    first = (rank == jnp.min(rank)) & valid
+    first = (rank == (rank[0] if ascending else jnp.min(rank))) & valid
     if f.shape[1] == 2:
         # One sort by (f1, f2) serves both indicators.
-        order = lexsort((f[:, 1], f[:, 0]))
-        f_sorted = f[order]
-        hv = hypervolume_2d(f_sorted, ref_point, mask=feasible[order], presorted=True)
-        spr = spread(f_sorted, first[order], presorted=True)
+        if order is None:
+            order = lexsort((f[:, 1], f[:, 0]))
+        hv, spr = indicators_of_sorted_pairs(f[order], ref_point, feasible[order], first[order])
     else:
         hv = jnp.full((), jnp.nan, f.dtype)
         spr = spread(f, first)
-    return hv, _count_distinct(rank), spr.astype(f.dtype)
+    return hv, _count_distinct(rank, ascending), spr.astype(f.dtype)
 
 
-def _rank_and_crowd(f, violation, excluded, n_stop, has_constraints):
-    rank = constrained_rank(f, violation if has_constraints else None, excluded, n_stop=n_stop)
+def _rank_and_crowd(f, violation, excluded, n_stop, has_constraints, pair=None):
+    rank = constrained_rank(f, violation if has_constraints else None, excluded, n_stop=n_stop,
+                            pair=pair)
     # Front indices lie in [0, N] (`constrained_rank`): their sorts take N.bit_length() bits.
     return rank, crowding_distance(f, rank, max_rank=f.shape[0])
 
 
 def _default_ref_point(f):
     """Nadir + 10 % of the (nadir - ideal) range of the finite rows; + 1 where that range is 0."""
-    valid = jnp.all(jnp.isfinite(f), axis=1)
+    valid = all_columns(jnp.isfinite(f))
     nadir = jnp.max(jnp.where(valid[:, None], f, -jnp.inf), axis=0)
     ideal = jnp.min(jnp.where(valid[:, None], f, jnp.inf), axis=0)
     span = nadir - ideal
@@ -437,7 +443,7 @@ def _step(state, args, draws: _Draws, *, objective, constraints, options):
         )
     f_children, violation_children = _evaluate(children, objective, constraints, args)
     ref_point = jnp.where(
-        first & jnp.any(jnp.isnan(state.ref_point)),
+        first & any_columns(jnp.isnan(state.ref_point)[None])[0],
         _default_ref_point(f_children),
         state.ref_point,
     )
@@ -455,10 +461,13 @@ def _step(state, args, draws: _Draws, *, objective, constraints, options):
         excluded = jnp.zeros(2 * pop_size, bool)
     controlled = options.pareto_fraction is not None
     n_stop = None if controlled else pop_size
+    # Two objectives: one (f1, f2) sort of parents and offspring serves the fronts and the
+    # survivors' indicators.
+    pair = pair_order(f_all) if f_all.shape[1] == 2 else None
     rank, crowding = _rank_and_crowd(
-        f_all, violation_all, excluded, n_stop, constraints is not None
+        f_all, violation_all, excluded, n_stop, constraints is not None, pair
     )
-    eligible = ~excluded & jnp.all(jnp.isfinite(f_all), axis=1) & ~jnp.isnan(violation_all)
+    eligible = ~excluded & all_columns(jnp.isfinite(f_all)) & ~jnp.isnan(violation_all)
     keep = survivors(rank, crowding, pop_size, options.pareto_fraction, eligible, bits_ties,
                      max_rank=2 * pop_size)
 
@@ -468,7 +477,10 @@ def _step(state, args, draws: _Draws, *, objective, constraints, options):
         sigma = jnp.where(first, sigma, one_fifth_rule(sigma, success_rate))
     x, f, violation = x_all[keep], f_all[keep], violation_all[keep]
     rank, crowding = rank[keep], crowding[keep]
-    hv, n_fronts, spr = _indicators(f, violation, rank, ref_point)
+    hv, n_fronts, spr = _indicators(
+        f, violation, rank, ref_point, order=None if pair is None else subset_order(pair, keep),
+        ascending=not controlled,  # plain survival keeps whole fronts in order
+    )
     return State(
         x=x,
         f=f,

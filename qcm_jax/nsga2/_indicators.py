@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import InputError
+from ._columns import all_columns
 from ._order import lexsort
 
 __all__ = ["hypervolume", "hypervolume_2d", "spread"]
@@ -38,18 +39,26 @@ def hypervolume_2d(
     """
     f = jnp.asarray(f)
     ref_point = jnp.asarray(ref_point, f.dtype)
-    keep = jnp.all(f < ref_point, axis=1)  # False for NaN rows
-    if mask is not None:
-        keep = keep & mask
-    # Excluded rows become the reference point: zero width, and they never lower the staircase,
-    # wherever they sit in the order.
-    f = jnp.where(keep[:, None], f, ref_point)
+    f = _staircase_points(f, ref_point, mask)
     if not presorted:
         f = f[lexsort((f[:, 1], f[:, 0]))]
-    f1, f2 = f[:, 0], f[:, 1]
-    staircase = jax.lax.cummin(f2)
+    return _staircase_area(f, ref_point, jax.lax.cummin(f[:, 1]))
+
+
+def _staircase_points(f, ref_point, mask):
+    """The points of `hypervolume_2d`: the excluded ones (masked out, not strictly below the
+    reference point, NaN) moved onto it: zero width, and they never lower the staircase,
+    wherever they sit in the order."""
+    keep = all_columns(f < ref_point)  # False for NaN rows
+    if mask is not None:
+        keep = keep & mask
+    return jnp.where(keep[:, None], f, ref_point)
+
+
+def _staircase_area(f, ref_point, staircase):
+    """Area under the staircase (N,) = running minimum of f2 of points sorted by f1."""
     previous = jnp.concatenate([ref_point[1:], staircase[:-1]])
-    return jnp.sum((ref_point[0] - f1) * (previous - staircase))
+    return jnp.sum((ref_point[0] - f[:, 0]) * (previous - staircase))
 
 
 def spread(f: jax.Array, mask: jax.Array, *, presorted: bool = False) -> jax.Array:
@@ -69,36 +78,65 @@ def spread(f: jax.Array, mask: jax.Array, *, presorted: bool = False) -> jax.Arr
         () spread, dimensionless.
     """
     n, n_obj = f.shape
-    f = jnp.where(mask[:, None] & jnp.isfinite(f), f, jnp.inf)
-    mask = mask & jnp.all(jnp.isfinite(f), axis=1)
-    count = jnp.sum(mask)
+    f, mask = _front_points(f, mask)
     if n_obj == 2:
-        order = jnp.arange(n) if presorted else lexsort((f[:, 1], f[:, 0]))
-        fs = f[order]
-        in_front = mask[order]
-        # Consecutive front members, skipping the rows in between that are not on the front.
-        previous = jax.lax.cummax(jnp.where(in_front, jnp.arange(n), -1))
-        previous = jnp.concatenate([jnp.full(1, -1), previous[:-1]])
-        gap_valid = in_front & (previous >= 0)
-        diff = jnp.where(gap_valid[:, None], fs - fs[jnp.maximum(previous, 0)], 0.0)
-        gaps = jnp.sqrt(jnp.sum(diff**2, axis=1))
-        n_gaps = count - 1
-    else:
-        # Squared distances objective by objective, (N, N) arrays column against column (an
-        # (N, N, M) difference reduced over M is ~20x slower on XLA:CPU), and the square root
-        # of the nearest one only (sqrt is monotone, so it commutes with the minimum).
-        f_valid = jnp.where(mask[:, None], f, 0.0)
-        squared = sum((f_valid[:, m, None] - f_valid[None, :, m]) ** 2 for m in range(n_obj))
-        pair = mask[:, None] & mask[None, :] & ~jnp.eye(n, dtype=bool)
-        nearest = jnp.min(jnp.where(pair, squared, jnp.inf), axis=1)
-        gap_valid = mask
-        gaps = jnp.where(mask, jnp.sqrt(nearest), 0.0)
-        n_gaps = count
+        if not presorted:
+            order = lexsort((f[:, 1], f[:, 0]))
+            f, mask = f[order], mask[order]
+        last_member = jax.lax.cummax(jnp.where(mask, jnp.arange(n), -1))
+        return _spread_of_neighbours(f, mask, last_member)
+    # Squared distances objective by objective, (N, N) arrays column against column (an
+    # (N, N, M) difference reduced over M is ~20x slower on XLA:CPU), and the square root
+    # of the nearest one only (sqrt is monotone, so it commutes with the minimum).
+    f_valid = jnp.where(mask[:, None], f, 0.0)
+    squared = sum((f_valid[:, m, None] - f_valid[None, :, m]) ** 2 for m in range(n_obj))
+    pair = mask[:, None] & mask[None, :] & ~jnp.eye(n, dtype=bool)
+    nearest = jnp.min(jnp.where(pair, squared, jnp.inf), axis=1)
+    gaps = jnp.where(mask, jnp.sqrt(nearest), 0.0)
+    return _spread_of_gaps(gaps, mask, jnp.sum(mask))
+
+
+def _front_points(f, mask):
+    """The front's rows of `spread`: rows off it or with a non-finite entry at +inf, out."""
+    f = jnp.where(mask[:, None] & jnp.isfinite(f), f, jnp.inf)
+    return f, mask & all_columns(jnp.isfinite(f))
+
+
+def _spread_of_neighbours(f, in_front, last_member):
+    """`spread` of 2-objective points sorted by (f1, f2); last_member (N,): the position of
+    the last front member at or before each position, -1 if none."""
+    # Consecutive front members, skipping the rows in between that are not on the front.
+    previous = jnp.concatenate([jnp.full(1, -1, last_member.dtype), last_member[:-1]])
+    gap_valid = in_front & (previous >= 0)
+    diff = jnp.where(gap_valid[:, None], f - f[jnp.maximum(previous, 0)], 0.0)
+    # Two squares >= +0: their sum is the same in any order (jnp.sum's, too).
+    gaps = jnp.sqrt(diff[:, 0] ** 2 + diff[:, 1] ** 2)
+    return _spread_of_gaps(gaps, gap_valid, jnp.sum(in_front) - 1, jnp.sum(in_front))
+
+
+def _spread_of_gaps(gaps, gap_valid, n_gaps, count=None):
+    """Delta of the valid gaps: sum |d_i - mean| / (n_gaps * mean); 0 below 3 points."""
+    count = n_gaps if count is None else count
     n_gaps_safe = jnp.maximum(n_gaps, 1)
     mean_gap = jnp.sum(jnp.where(gap_valid, gaps, 0.0)) / n_gaps_safe
     deviation = jnp.sum(jnp.where(gap_valid, jnp.abs(gaps - mean_gap), 0.0))
     ok = (count >= 3) & (mean_gap > 0)
     return jnp.where(ok, deviation / jnp.where(ok, n_gaps_safe * mean_gap, 1.0), 0.0)
+
+
+def indicators_of_sorted_pairs(f, ref_point, hypervolume_mask, front_mask):
+    """(hypervolume_2d, spread) of 2-objective points sorted by (f1, f2), sharing one running
+    minimum: the staircase, and (negated) the last front member before each position
+    (exact: positions below 2**24 as floats)."""
+    n = f.shape[0]
+    ref_point = jnp.asarray(ref_point, f.dtype)
+    hv_points = _staircase_points(f, ref_point, hypervolume_mask)
+    front, in_front = _front_points(f, front_mask)
+    member = jnp.where(in_front, jnp.arange(n), -1).astype(f.dtype)
+    running = jax.lax.cummin(jnp.stack([hv_points[:, 1], -member]), axis=1)
+    last_member = (-running[1]).astype(jnp.int32)
+    return (_staircase_area(hv_points, ref_point, running[0]),
+            _spread_of_neighbours(front, in_front, last_member))
 
 
 def _area_2d(f: np.ndarray, ref: np.ndarray) -> float:

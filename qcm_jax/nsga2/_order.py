@@ -25,11 +25,16 @@ Several independent sorts of the same length also share one call, sorting the ro
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 from jax import lax
 
-__all__ = ["lexsort", "argsort_bits", "PACKED_MAX", "RADIX_MAX"]
+from ._columns import any_columns
+
+__all__ = ["lexsort", "argsort_bits", "PairOrder", "pair_order", "subset_order", "PACKED_MAX",
+           "RADIX_MAX"]
 
 # Up to this many items per row, `argsort_bits` packs key and index into one word.
 PACKED_MAX = 1024
@@ -163,3 +168,37 @@ def argsort_bits(keys: jax.Array) -> jax.Array:
     packed = ((keys >> shift) << shift) | index
     order = lax.sort(packed, dimension=keys.ndim - 1) & jnp.uint32((1 << shift) - 1)
     return order.astype(jnp.int32)
+
+
+class PairOrder(NamedTuple):
+    """Rows of a two-objective set sorted by (f1, f2), and their runs of equal rows.
+
+    Attributes:
+        order: (N,) int32, `lexsort((f[:, 1], f[:, 0]))`.
+        group_start: (N,) int32, for each sorted position, the position where its run of equal
+            rows starts (equal in `jnp.sort`'s total order: -0.0 equals 0.0, NaN equals NaN).
+        row_group: (N,) int32, each row's `group_start`, in row order.
+    """
+
+    order: jax.Array
+    group_start: jax.Array
+    row_group: jax.Array
+
+
+def pair_order(f: jax.Array) -> PairOrder:
+    """The (f1, f2) order of an (N, 2) set, which NSGA-II's sorting and indicators share."""
+    n = f.shape[0]
+    order = lexsort((f[:, 1], f[:, 0]))
+    keys = _sortable(f)[order]
+    new_group = jnp.concatenate([jnp.ones(1, bool), any_columns(keys[1:] != keys[:-1])])
+    positions = jnp.arange(n, dtype=jnp.int32)
+    group_start = lax.cummax(jnp.where(new_group, positions, 0))
+    row_group = jnp.zeros(n, jnp.int32).at[order].set(group_start)
+    return PairOrder(order, group_start, row_group)
+
+
+def subset_order(pair: PairOrder, rows: jax.Array) -> jax.Array:
+    """`lexsort((f[rows, 1], f[rows, 0]))` of the rows `rows` (K,) of the set that `pair`
+    sorts: one radix pass of (run, position) for up to 32,768 rows, not a sort of two floats."""
+    n = pair.order.shape[0]
+    return lexsort((pair.row_group[rows],), bits=(max(1, (n - 1).bit_length()),))

@@ -20,26 +20,30 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from ._order import lexsort
+from ._columns import all_columns
+from ._order import PairOrder, lexsort, pair_order
 
 __all__ = ["nondominated_rank", "constrained_rank"]
 
 
 def _peel_two_objectives(
-    f: jax.Array, active: jax.Array, n_stop: int
+    f: jax.Array, active: jax.Array, n_stop: int, pair: PairOrder | None = None
 ) -> tuple[jax.Array, jax.Array]:
-    """Front index of each active row of a (N, 2) set; -1 for rows not ranked."""
+    """Front index of each active row of a (N, 2) set; -1 for rows not ranked.
+
+    Inactive rows may hold anything (NaN included): they sort somewhere, never take part.
+    `pair` is `pair_order(f)` when the caller has it already.
+    """
     n = f.shape[0]
-    order = lexsort((f[:, 1], f[:, 0]))
-    f1, f2 = f[order, 0], f[order, 1]
+    if pair is None:
+        pair = pair_order(f)
+    order = pair.order
+    f_sorted = f[order]
+    f2 = f_sorted[:, 1]
     remaining = active[order]
     # Exact duplicates do not dominate each other: compare a point only with the points
     # sorted before its group of duplicates (which are contiguous after the lexsort).
-    same_as_prev = jnp.concatenate(
-        [jnp.zeros(1, bool), (f1[1:] == f1[:-1]) & (f2[1:] == f2[:-1])]
-    )
-    positions = jnp.arange(n)
-    group_start = lax.cummax(jnp.where(same_as_prev, 0, positions))
+    group_start = pair.group_start
     rank_sorted = jnp.full(n, -1, jnp.int32)
 
     def cond(carry):
@@ -139,15 +143,17 @@ def _peel_dominance_matrix(
     return rank, n_fronts
 
 
-def _peel(f, active, n_stop, method):
+def _peel(f, active, n_stop, method, pair=None):
+    """Fronts of the `active` rows of f (the others may hold anything, NaN included)."""
     if method == "auto":
         method = "sort" if f.shape[1] == 2 else "matrix"
     if method == "sort":
         if f.shape[1] != 2:
             raise ValueError(f"method='sort' needs 2 objectives, got f with shape {f.shape}")
-        return _peel_two_objectives(f, active, n_stop)
+        return _peel_two_objectives(f, active, n_stop, pair)
     if method == "matrix":
-        return _peel_dominance_matrix(f, active, n_stop)
+        f_clean = jnp.where(active[:, None], f, 0.0)
+        return _peel_dominance_matrix(f_clean, active, n_stop)
     raise ValueError(f"method must be 'auto', 'sort' or 'matrix', got {method!r}")
 
 
@@ -173,11 +179,10 @@ def nondominated_rank(
     """
     f = jnp.asarray(f)
     n = f.shape[0]
-    valid = jnp.all(jnp.isfinite(f), axis=1)
+    valid = all_columns(jnp.isfinite(f))
     if active is not None:
         valid = valid & active
-    f_clean = jnp.where(valid[:, None], f, 0.0)
-    rank, n_fronts = _peel(f_clean, valid, n if n_stop is None else n_stop, method)
+    rank, n_fronts = _peel(f, valid, n if n_stop is None else n_stop, method)
     n_unranked_valid = jnp.sum(valid & (rank < 0))
     last = n_fronts + (n_unranked_valid > 0)
     rank = jnp.where(valid & (rank < 0), n_fronts, rank)
@@ -191,6 +196,7 @@ def constrained_rank(
     *,
     n_stop: int | None = None,
     method: str = "auto",
+    pair: PairOrder | None = None,
 ) -> jax.Array:
     """Front index under Deb's constrained domination (Deb et al. 2002, sec. IV-A).
 
@@ -206,23 +212,22 @@ def constrained_rank(
         excluded: (N,) bool, rows to place last regardless of their values.
         n_stop: as in `nondominated_rank`, for the feasible rows.
         method: as in `nondominated_rank`.
+        pair: optional `pair_order(f)` (two objectives), when the caller sorts f anyway.
 
     Returns:
         (N,) int32 front indices.
     """
     n = f.shape[0]
-    valid = jnp.all(jnp.isfinite(f), axis=1) & ~excluded
+    valid = all_columns(jnp.isfinite(f)) & ~excluded
     if violation is None:
-        f_clean = jnp.where(valid[:, None], f, 0.0)
-        rank, n_fronts = _peel(f_clean, valid, n if n_stop is None else n_stop, method)
+        rank, n_fronts = _peel(f, valid, n if n_stop is None else n_stop, method, pair)
         unranked = valid & (rank < 0)
         rank = jnp.where(unranked, n_fronts, rank)
         return jnp.where(valid, rank, n_fronts + jnp.any(unranked)).astype(jnp.int32)
     valid = valid & ~jnp.isnan(violation)
     feasible = valid & (violation <= 0)
     infeasible = valid & (violation > 0)
-    f_clean = jnp.where(feasible[:, None], f, 0.0)
-    rank, n_fronts = _peel(f_clean, feasible, n if n_stop is None else n_stop, method)
+    rank, n_fronts = _peel(f, feasible, n if n_stop is None else n_stop, method, pair)
     unranked = feasible & (rank < 0)
     rank = jnp.where(unranked, n_fronts, rank)
     base = n_fronts + jnp.any(unranked)
