@@ -164,7 +164,8 @@ def save_figure(fig: Any, path: PathLike, dpi: int = 150, **savefig_kwargs: Any)
 
     A PNG without ``savefig_kwargs`` is drawn once (layout and rendering in one pass) and
     written by :func:`qcm_jax.plots._png.write_png`: the pixels ``fig.savefig`` would give, in
-    less time; any other format, or any keyword, goes through ``fig.savefig``.
+    less time; any other format, any keyword, or ``savefig.*`` settings that change a saved
+    figure (a tight bounding box, transparency) go through ``fig.savefig``.
 
     Raises:
         ValueError: ``path`` has no extension, or matplotlib cannot write that format.
@@ -178,9 +179,10 @@ def save_figure(fig: Any, path: PathLike, dpi: int = 150, **savefig_kwargs: Any)
             f"save_figure: {final}: unknown figure format {fmt!r}; use one of {allowed}"
         )
     if fmt == "png" and not savefig_kwargs:
-        from qcm_jax.plots._png import write_png
+        from qcm_jax.plots import _png
 
-        return atomic_write(final, lambda f: write_png(fig, f, dpi), binary=True)
+        if _png.savefig_settings_plain():
+            return atomic_write(final, lambda f: _png.write_png(fig, f, dpi), binary=True)
     return atomic_write(
         final, lambda f: fig.savefig(f, format=fmt, dpi=dpi, **savefig_kwargs), binary=True
     )

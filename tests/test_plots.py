@@ -600,6 +600,20 @@ def test_module_imports_neither_pyplot_nor_simulator():
     assert done.returncode == 0, done.stdout + done.stderr
 
 
+def test_saved_png_follows_savefig_settings(tmp_path):
+    # A matplotlibrc's tight bounding box crops what savefig writes; save_figure follows it.
+    import matplotlib
+
+    with matplotlib.rc_context({"savefig.bbox": "tight"}):
+        ours = _decoded(save_figure(plots.plot_history(np.arange(5), np.arange(5.0)),
+                                    tmp_path / "tight.png").read_bytes())
+        reference = io.BytesIO()
+        plots.plot_history(np.arange(5), np.arange(5.0)).savefig(reference, format="png",
+                                                                 dpi=150)
+    np.testing.assert_array_equal(ours, _decoded(reference.getvalue()))
+    assert ours.shape[:2] != (675, 1050)  # cropped, not the 7 × 4.5 in page
+
+
 @pytest.mark.slow  # a fresh process that imports JAX and compiles a sweep: ~5 CPU seconds
 def test_commands_without_figures_do_not_import_matplotlib(tmp_path):
     # A sweep told --no-figures never loads matplotlib (nor PIL): the plot modules are

@@ -30,7 +30,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg
 from matplotlib.figure import Figure
 from PIL import Image, PngImagePlugin
 
-__all__ = ["write_png"]
+__all__ = ["savefig_settings_plain", "write_png"]
 
 COMPRESS_LEVEL = 1
 RENDERERS_KEPT = 4  # per thread: the figures of a run come in a few sizes
@@ -50,6 +50,15 @@ class _Canvas(FigureCanvasAgg):
             kept[key] = RendererAgg(w, h, self.figure.dpi)
         self.renderer = kept[key]
         return self.renderer
+
+
+def savefig_settings_plain() -> bool:
+    """True when matplotlib's ``savefig.*`` settings (a matplotlibrc may change them) would not
+    change a saved figure: no tight bounding box, no transparency, the figure's own colours.
+    Otherwise ``savefig`` must do the saving, for :func:`write_png` follows none of them."""
+    rc = mpl.rcParams
+    return (rc["savefig.bbox"] in (None, "standard") and not rc["savefig.transparent"]
+            and rc["savefig.facecolor"] == "auto" and rc["savefig.edgecolor"] == "auto")
 
 
 def write_png(fig: Figure, file: BinaryIO, dpi: float) -> None:
