@@ -496,7 +496,7 @@ def simulate_lanes(scenario: Scenario, k_s, b_s, roads, *, n_settle: int = 0,
     lanes = _round_up(n_roads * n_designs, LANES)
     flat = np.minimum(np.arange(lanes), n_roads * n_designs - 1)
     design = flat % n_designs
-    t_buf = step_bucket(roads.shape[1])
+    t_buf = step_bucket(roads.shape[1], kernel)
     table = np.pad(roads, ((0, 0), (0, t_buf - roads.shape[1])))
     run = _runner(scenario.hold, scenario.comfort, dtype, kernel, 1, None)
     got = run(_lanes_vehicle(scenario.vehicle, (n_designs,), dtype, xp=np),
@@ -658,11 +658,21 @@ def n_inputs(scenario: Scenario) -> int:
     return n_steps(scenario) - (scenario.transient == "discard") + settle_steps(scenario)
 
 
-def step_bucket(n: int) -> int:
-    """``n`` samples rounded up to one of 32 sizes per octave (≤ 3.2 % more): the length of
-    the compiled program's road buffer, so nearby step counts share one compilation."""
+# The native kernel never reads a road sample past n_valid (its loops run to the count it is
+# given), so the length of its road buffer costs memory, not time: roads of up to 2¹⁴ samples
+# share one buffer length (the paper's 30 and 40 m/s, 8,448 and 6,272 samples: one program per
+# lane count instead of two). The lax.scan kernel steps through the whole buffer (masked), so it
+# keeps the fine buckets.
+MIN_NATIVE_STEPS = 1 << 14
+
+
+def step_bucket(n: int, kernel: str = "scan") -> int:
+    """``n`` samples rounded up to one of 32 sizes per octave (≤ 3.2 % more), and for the
+    ``"native"`` kernel to at least :data:`MIN_NATIVE_STEPS`: the length of the compiled
+    program's road buffer, so nearby step counts share one compilation."""
     step = max(1, _next_pow2(n) // 64)
-    return -(-int(n) // step) * step
+    bucket = -(-int(n) // step) * step
+    return max(bucket, MIN_NATIVE_STEPS) if kernel == "native" else bucket
 
 
 def _pad(x, size):
@@ -754,7 +764,7 @@ def simulate(
         max_batch = MAX_BATCH_PER_DEVICE[kernel] * (1 if mesh is None else mesh.size)
     run = _runner(scenario.hold, scenario.comfort, dtype, kernel, int(unroll), mesh)
     return _chunked(run, scenario, k_s.astype(dtype), b_s.astype(dtype), seeds, dtype,
-                    int(max_batch), on_chunk, mesh)
+                    int(max_batch), on_chunk, mesh, kernel)
 
 
 def kernel_name(method: str = "time", kernel: str | None = None) -> str:
@@ -895,7 +905,7 @@ def _plan(n_roads: int, n_designs: int, max_batch: int, per_device: int, n_sampl
 
 
 def _chunked(run, scenario: Scenario, k_s, b_s, seeds, dtype, max_batch: int, on_chunk=None,
-             mesh=None) -> Metrics:
+             mesh=None, kernel: str = "scan") -> Metrics:
     """Run the grid ``seeds × designs`` as chunks of lanes (road major); fields ``(R, D)``.
 
     Every chunk has the same shape (the last is padded with copies of its last lane and
@@ -905,7 +915,7 @@ def _chunked(run, scenario: Scenario, k_s, b_s, seeds, dtype, max_batch: int, on
     """
     n_roads, n_designs = len(seeds), len(k_s)
     n_settle, t_in = settle_steps(scenario), n_inputs(scenario)
-    t_buf = step_bucket(t_in)
+    t_buf = step_bucket(t_in, kernel)
     per_device = LANES * (1 if mesh is None else mesh.size)
     plan = _plan(n_roads, n_designs, max_batch, per_device, t_buf)
     sizes = np.array([n_settle, t_in], np.int32)

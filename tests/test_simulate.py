@@ -1,3 +1,5 @@
+import shutil
+
 import numpy as np
 import pytest
 import scipy.signal
@@ -7,6 +9,8 @@ from qcm_jax import road as road_lib
 from qcm_jax.simulate import (
     MAX_ROAD_SAMPLES,
     MIN_LANES,
+    MIN_NATIVE_STEPS,
+    Metrics,
     STATUS_NONFINITE,
     STATUS_OK,
     Scenario,
@@ -188,6 +192,27 @@ def test_new_physics_compiles_no_new_kernel():
     # Any number of designs: one coefficient program (blocks of lanes) per structure.
     simulate(sc, np.linspace(1e3, 4e4, 3000), np.full(3000, 900.0), [0, 1])
     assert _compiled()[0] == before[0]
+
+
+@pytest.mark.skipif(not any(shutil.which(c) for c in ("c++", "g++", "clang++")),
+                    reason="no C++ compiler for the native kernel")
+def test_native_kernel_speeds_share_a_road_buffer():
+    # The native kernel reads no sample past the count it is given: roads of up to
+    # MIN_NATIVE_STEPS samples (the paper's 30 and 40 m/s) share one buffer length, so one
+    # program; the numbers are those of the lax.scan kernel, whose buffer is each its own.
+    sc = PAPER._replace(road=PAPER.road._replace(length=20.0))
+    k_s, b_s = DESIGNS
+    fast = sc._replace(speed=40.0)
+    assert step_bucket(n_inputs(sc)) != step_bucket(n_inputs(fast))
+    assert step_bucket(n_inputs(sc), "native") == step_bucket(n_inputs(fast), "native")
+    assert step_bucket(MIN_NATIVE_STEPS + 1, "native") == step_bucket(MIN_NATIVE_STEPS + 1)
+    simulate(sc, k_s, b_s, [0, 1], kernel="native")
+    before = _compiled()
+    got = simulate(fast, k_s, b_s, [0, 1], kernel="native")
+    assert _compiled() == before
+    want = simulate(fast, k_s, b_s, [0, 1], kernel="scan")
+    for name in Metrics._fields:
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
 
 
 def test_physical_parameters_are_data_not_constants():
