@@ -232,24 +232,27 @@ def _blank_state(key_data, lower, upper, ref_point, pop_size, n_obj, sigma_init)
 
     The first step samples the initial population instead of breeding (see `_step`), so the
     objective is traced and compiled once, inside the step, not a second time for `init`.
+    Built in numpy (the first compiled call takes the arrays): a dozen eager jnp calls were
+    ~0.5 ms of every `minimize` call.
     """
+    lower, upper = np.asarray(lower), np.asarray(upper)
     dtype = lower.dtype
-    nan_ref = jnp.full(n_obj, jnp.nan, dtype)
     return State(
-        x=jnp.broadcast_to(lower, (pop_size, lower.shape[0])),
-        f=jnp.full((pop_size, n_obj), jnp.nan, dtype),
-        violation=jnp.zeros(pop_size, dtype),
-        rank=jnp.zeros(pop_size, jnp.int32),
-        crowding=jnp.zeros(pop_size, dtype),
-        sigma=jnp.full(pop_size, sigma_init, dtype),
-        key=jnp.asarray(key_data, jnp.uint32),
-        generation=jnp.full((), -1, jnp.int32),
+        x=np.broadcast_to(lower, (pop_size, lower.shape[0])),
+        f=np.full((pop_size, n_obj), np.nan, dtype),
+        violation=np.zeros(pop_size, dtype),
+        rank=np.zeros(pop_size, np.int32),
+        crowding=np.zeros(pop_size, dtype),
+        sigma=np.full(pop_size, sigma_init, dtype),
+        key=np.asarray(key_data, np.uint32),
+        generation=np.full((), -1, np.int32),
         lower=lower,
         upper=upper,
-        ref_point=nan_ref if ref_point is None else jnp.asarray(ref_point, dtype),
-        hypervolume=jnp.zeros((), dtype),
-        n_fronts=jnp.zeros((), jnp.int32),
-        spread=jnp.zeros((), dtype),
+        ref_point=np.full(n_obj, np.nan, dtype) if ref_point is None
+        else np.asarray(ref_point, dtype),
+        hypervolume=np.zeros((), dtype),
+        n_fronts=np.zeros((), np.int32),
+        spread=np.zeros((), dtype),
     )
 
 

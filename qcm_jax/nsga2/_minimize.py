@@ -300,8 +300,8 @@ def minimize(
     if fresh:
         key = jax.random.key_data(jax.random.key(seed))
         state = _blank_state(
-            key, jnp.asarray(lower_np, dtype), jnp.asarray(upper_np, dtype), ref_point,
-            pop_size, n_obj, options.sigma_init,
+            key, lower_np.astype(dtype), upper_np.astype(dtype), ref_point, pop_size, n_obj,
+            options.sigma_init,
         )  # generation -1: its step evaluates the initial population
         start = -1
     else:
