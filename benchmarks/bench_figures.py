@@ -168,7 +168,7 @@ def compare(a: Path, b: Path) -> None:
               f"(> 64 levels: {np.mean(diff > 64):7.3%})")
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--capture", type=Path, metavar="FILE.pkl")
     ap.add_argument("--full", action="store_true", help="capture reproduce at its defaults")
@@ -177,7 +177,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--json", type=Path, metavar="FILE.json")
     ap.add_argument("--compare", type=Path, nargs=2, metavar="DIR")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if args.capture:
         capture(args.capture, args.full)
     if args.replay:

@@ -167,3 +167,36 @@ def test_bench_distributed_quick(tmp_path):
 def test_bench_reproduce_quick(tmp_path):
     result = _load("bench_reproduce").main(["--quick", "--no-stages", "--out", str(tmp_path / "r.json")])
     assert result
+
+
+def test_bench_figures_replays_a_capture(tmp_path, capsys):
+    # A capture holds each figure call's arguments; replaying draws and saves the figures
+    # (sweep_figures' generator one figure at a time) and --compare finds them identical.
+    import pickle
+    from types import SimpleNamespace
+
+    from qcm_jax.plots import sweep_figures
+
+    bench = _load("bench_figures")
+    coords = {"speed": np.array([20.0]), "road_k": np.array([2.0]), "seed": np.arange(2),
+              "f_ns": np.linspace(0.5, 3.0, 5), "xi": np.linspace(0.1, 0.9, 5)}
+    values = {m: np.random.default_rng(0).uniform(0.2, 1.0, (1, 1, 2, 5, 5))
+              for m in ("acc_rms", "fdyn_rms")}
+    result = SimpleNamespace(coords=coords, values=values)  # what sweep_figures reads
+    calls = [{"command": "c", "function": "plot_history", "kwargs": {},
+              "args": (np.arange(4), np.arange(4.0))},
+             {"command": "s", "function": "sweep_figures", "args": (result,),
+              "kwargs": {"road_length": 20.0, "fdyn_limit": 625.0, "maps": False}}]
+    capture = tmp_path / "cap.pkl"
+    capture.write_bytes(pickle.dumps(calls))
+    bench.main(["--replay", str(capture), "--png", str(tmp_path / "a"), "--repeat", "1",
+                "--json", str(tmp_path / "t.json")])
+    rows = json.loads((tmp_path / "t.json").read_text())["figures"]
+    names = [name for name, _ in sweep_figures(result, road_length=20.0, fdyn_limit=625.0,
+                                               maps=False)]
+    assert [r["figure"] for r in rows] == ["c_history.png"] + [f"s_{n}" for n in names]
+    assert all(r["min_s"] > 0 and r["bytes"] > 10_000 for r in rows)
+    shutil.copytree(tmp_path / "a", tmp_path / "b")
+    capsys.readouterr()
+    bench.main(["--compare", str(tmp_path / "a"), str(tmp_path / "b")])
+    assert capsys.readouterr().out.count("pixels differing  0.000%") == len(rows)
