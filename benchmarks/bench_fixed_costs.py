@@ -17,7 +17,8 @@ Commands: ``simulate`` (a small grid), ``sweep`` (100,000 designs × 1 road, no 
 ``optimize`` (the default NSGA-II run) and ``reproduce`` (the paper end to end); and the Monte
 Carlo pair: 1 design × 100,000 roads beside 100,000 designs × 1 road, with peak RSS. The
 sweep's throughput is compared with ``scipy.signal.lsim`` timed in the same run on the same
-samples (one simulation at a time, as the paper's MATLAB ``lsim``).
+samples (one simulation at a time, as the paper's MATLAB ``lsim``, in a process of its own with
+one BLAS thread: see ``_ONE_THREAD``).
 
 With ``--baseline DIR`` (a checkout of another commit, e.g. ``git worktree add /tmp/base
 <commit>``) every run is made for both trees in turn, the baseline's processes importing its
@@ -144,25 +145,38 @@ def run_command(name: str, argv: list, work: Path, *, hot: bool, timeout: float,
     return row
 
 
-def lsim_per_simulation(n: int = 5) -> float:
-    """Best seconds per simulation of ``scipy.signal.lsim`` (FOH) on the paper's scenario."""
-    import jax.numpy as jnp
-    from scipy import signal
-
-    import qcm_jax as q
-    from qcm_jax.simulate import plant
-
-    sc = q.Scenario()
-    h = np.asarray(q.road_samples(sc.road, np.arange(n), sc.speed, sc.dt, dtype=jnp.float64))
-    t = np.arange(h.shape[1]) * sc.dt
-    k_s, b_s = q.stiffness_damping(250.0, 1.0, 0.2)
-    A, B, Cm, D = plant(sc.vehicle, np.array(k_s), np.array(b_s), xp=np)
-    times = []
+_LSIM_PROBE = """
+import time
+import jax.numpy as jnp
+import numpy as np
+from scipy import signal
+import qcm_jax as q
+from qcm_jax.simulate import plant
+sc = q.Scenario()
+h = np.asarray(q.road_samples(sc.road, np.arange({n}), sc.speed, sc.dt, dtype=jnp.float64))
+t = np.arange(h.shape[1]) * sc.dt
+k_s, b_s = q.stiffness_damping(250.0, 1.0, 0.2)
+A, B, Cm, D = plant(sc.vehicle, np.array(k_s), np.array(b_s), xp=np)
+times = []
+for _ in range({rounds}):
     for road in h:
         t0 = time.perf_counter()
         signal.lsim((A, B, Cm, D), road, t)
         times.append(time.perf_counter() - t0)
-    return min(times)
+_report(min_s=min(times), median_s=float(np.median(times)))
+"""
+# lsim with one BLAS thread: its many tiny products gain nothing from a second thread, and on a
+# loaded 2-core machine the threaded run took 47-100 ms a simulation where one thread took
+# 25-32 ms (08:50 UTC, load ~3): the baseline would flatter every ratio.
+_ONE_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def lsim_per_simulation(n: int = 5, rounds: int = 3) -> dict:
+    """``scipy.signal.lsim`` (FOH) on the paper's scenario, one simulation at a time (as the
+    paper's MATLAB ``lsim``), in a fresh process with one BLAS thread: ``{"min_s",
+    "median_s"}`` per simulation over ``rounds`` × ``n`` roads."""
+    got = C.run_probe(_LSIM_PROBE.format(n=n, rounds=rounds), env=_ONE_THREAD)
+    return {"min_s": got["min_s"], "median_s": got["median_s"]}
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -198,8 +212,10 @@ def main(argv=None) -> dict:
             hot = not name.startswith(("optimize", "reproduce"))
             result["commands"][name] = run_command(name, argv_, work, hot=hot,
                                                    timeout=args.timeout, trees=trees)
-    lsim = lsim_per_simulation(3 if args.quick else 5)
+    timed = lsim_per_simulation(3 if args.quick else 5, 1 if args.quick else 3)
+    lsim = timed["min_s"]
     result["lsim_s_per_simulation"] = lsim
+    result["lsim_median_s_per_simulation"] = timed["median_s"]
     cmds = result["commands"]
     for name, row in cmds.items():
         if name.startswith("sweep"):
