@@ -196,6 +196,5 @@ def plot_design_responses(responses, fn_hz, xi, *, weighted: bool = False) -> Fi
                                                              responses.fdyn)]
     modes = [(label, float(bounce), float(hop))
              for label, (bounce, hop) in zip(labels, responses.modes_hz)]
-    title = ("frequency response per unit road displacement"
-             + (" (z̈_s W_k-weighted)" if weighted else ""))
+    title = "z̈_s W_k-weighted (ISO 2631-1)" if weighted else ""  # the heading says the rest
     return plot_frequency_response(responses.frequency_hz, curves, modes=modes, title=title)
