@@ -184,7 +184,7 @@ def test_constrained_rank_matches_constrained_domination():
     f[4, 0] = np.nan
     invalid = excluded | np.isnan(f).any(axis=1)
     expected = brute_ranks(f, cv, invalid)
-    rank = nsga2.constrained_rank(jnp.asarray(f), jnp.asarray(cv), jnp.asarray(excluded))
+    rank = jax.jit(nsga2.constrained_rank)(jnp.asarray(f), jnp.asarray(cv), jnp.asarray(excluded))
     np.testing.assert_array_equal(np.asarray(rank), expected)
 
 
@@ -213,11 +213,12 @@ def test_hypervolume_2d_matches_inclusion_exclusion():
         mask = np.arange(8) < n
         hv = float(hv_jit(jnp.asarray(padded), jnp.asarray(ref), jnp.asarray(mask)))
         assert hv == pytest.approx(expected, rel=1e-5, abs=1e-7)
-    # NaN rows and masked rows add nothing.
+    # NaN rows and masked rows add nothing (without a mask, and with one).
     points = np.array([[0.2, 0.5], [np.nan, 0.1], [0.5, 0.2]])
-    hv = nsga2.hypervolume_2d(jnp.asarray(points), jnp.asarray(ref))
+    hv = jax.jit(nsga2.hypervolume_2d)(jnp.asarray(points), jnp.asarray(ref))
     assert float(hv) == pytest.approx(brute_hypervolume(points[[0, 2]], ref), rel=1e-6)
-    masked = nsga2.hypervolume_2d(jnp.asarray(points), ref, mask=jnp.array([True, True, False]))
+    padded = np.concatenate([points, np.zeros((5, 2))])
+    masked = hv_jit(jnp.asarray(padded), jnp.asarray(ref), jnp.arange(8) < 2)
     assert float(masked) == pytest.approx(brute_hypervolume(points[[0]], ref), rel=1e-6)
 
 
@@ -249,25 +250,27 @@ def test_hypervolume_rejects_bad_shapes_naming_the_argument():
 def test_hypervolume_of_the_analytic_zdt_fronts():
     # Published values of the continuous fronts at (1.1, 1.1).
     ref = jnp.array([1.1, 1.1])
+    hv_jit = jax.jit(nsga2.hypervolume_2d)  # compiled, not op by op
     for front, value in [
         (problems.zdt1_front(20_000), 0.8767),
         (problems.zdt2_front(20_000), 0.5433),
         (problems.zdt3_front(200_000), 1.3318),
     ]:
-        assert float(nsga2.hypervolume_2d(jnp.asarray(front), ref)) == pytest.approx(
-            value, abs=2e-4
-        )
+        assert float(hv_jit(jnp.asarray(front), ref)) == pytest.approx(value, abs=2e-4)
 
 
 def test_spread_of_even_and_clustered_fronts():
+    spread = jax.jit(nsga2.spread)  # one compilation (11 rows), not op by op
     even = np.stack([np.linspace(0, 1, 11), np.linspace(1, 0, 11)], axis=1)
-    assert float(nsga2.spread(jnp.asarray(even), jnp.ones(11, bool))) == pytest.approx(0, abs=1e-6)
+    assert float(spread(jnp.asarray(even), jnp.ones(11, bool))) == pytest.approx(0, abs=1e-6)
     gaps = np.array([0.1, 0.1, 0.5, 0.1])
     t = np.concatenate([[0.0], np.cumsum(gaps)])
     clustered = np.stack([t, -t], axis=1) * np.sqrt(0.5)
     d = gaps
     expected = np.sum(np.abs(d - d.mean())) / (len(d) * d.mean())
-    value = float(nsga2.spread(jnp.asarray(clustered), jnp.ones(5, bool)))
+    # The 5 points among 6 rows off the front, in between them in the (f1, f2) order.
+    rows = np.concatenate([clustered, clustered + 0.01, clustered[:1] + 0.02])
+    value = float(spread(jnp.asarray(rows), jnp.arange(11) < 5))
     assert value == pytest.approx(expected, rel=1e-5)
 
 
@@ -295,17 +298,19 @@ def test_duplicate_rows_keep_first_occurrence():
     x[20] = x[15]
     expected = np.zeros(30, bool)
     expected[[7, 12, 29, 20]] = True
-    np.testing.assert_array_equal(np.asarray(nsga2.duplicate_rows(jnp.asarray(x))), expected)
+    np.testing.assert_array_equal(np.asarray(jax.jit(nsga2.duplicate_rows)(jnp.asarray(x))),
+                                  expected)
 
 
 def test_controlled_elitism_caps_the_first_front():
     # 200 rows: 120 on front 0, 50 on front 1, 30 on front 2; keep 100 with p = 0.35.
     rank = np.repeat([0, 1, 2], [120, 50, 30])
     crowding = np.random.default_rng(7).random(200)
-    keep = np.asarray(nsga2.survivors(jnp.asarray(rank), jnp.asarray(crowding), 100, 0.35))
+    survivors = jax.jit(nsga2.survivors, static_argnums=(2, 3))  # compiled, not op by op
+    keep = np.asarray(survivors(jnp.asarray(rank), jnp.asarray(crowding), 100, 0.35))
     assert len(set(keep)) == 100
     assert np.sum(rank[keep] == 0) == 35  # quota floor(0.35 * 100)
-    plain = np.asarray(nsga2.survivors(jnp.asarray(rank), jnp.asarray(crowding), 100))
+    plain = np.asarray(survivors(jnp.asarray(rank), jnp.asarray(crowding), 100, None))
     assert np.all(rank[plain] == 0)
     # Within the first front, the most isolated rows are the ones kept.
     kept_front = keep[rank[keep] == 0]
@@ -317,7 +322,7 @@ def test_tournament_prefers_dominance_then_crowding():
     f = jnp.array([[0.0, 1.0], [1.0, 0.0], [0.5, 0.5], [2.0, 2.0]])
     crowding = jnp.array([1.0, 5.0, 2.0, 9.0])
     winners = np.asarray(
-        nsga2.binary_tournament(jax.random.key(0), f, jnp.zeros(4), crowding)
+        jax.jit(nsga2.binary_tournament)(jax.random.key(0), f, jnp.zeros(4), crowding)
     )
     # Every individual enters two tournaments.
     assert winners.shape == (4,)
