@@ -30,6 +30,7 @@ Usage::
     python benchmarks/bench_fixed_costs.py            # ~10 min; results/fixed_costs.json
     python benchmarks/bench_fixed_costs.py --quick    # small sizes, a smoke test
     python benchmarks/bench_fixed_costs.py --only reproduce --baseline /tmp/base
+    python benchmarks/bench_fixed_costs.py --only sweep --warm-repeats 5 --baseline /tmp/base
 """
 
 from __future__ import annotations
@@ -104,9 +105,10 @@ def tree_env(tree: Path | None) -> dict:
 
 
 def run_command(name: str, argv: list, work: Path, *, hot: bool, timeout: float,
-                trees: dict) -> dict:
+                trees: dict, warm_repeats: int = 1) -> dict:
     """Cold, warm and (if ``hot``) hot runs of one command in each of ``trees`` (label →
-    checkout or None for this one), interleaved; see the module docstring."""
+    checkout or None for this one), interleaved; see the module docstring. The warm run is
+    the fastest first run of ``warm_repeats`` fresh processes (each tree's in turn)."""
     out = str(work / "out")
     full = [*argv, "--out", out, "--force"]
     envs = {}
@@ -120,13 +122,19 @@ def run_command(name: str, argv: list, work: Path, *, hot: bool, timeout: float,
                                           env=envs[label][0], timeout=timeout)
     for label in trees:  # fill the cache
         C.run_probe(_PROBE.format(argv=full, hot=False), env=envs[label][1], timeout=timeout)
-    for label in trees:
-        rows[label]["warm"] = C.run_probe(_PROBE.format(argv=full, hot=hot),
-                                          env=envs[label][1], timeout=timeout)
+    for _ in range(max(1, int(warm_repeats))):
+        for label in trees:
+            w = C.run_probe(_PROBE.format(argv=full, hot=hot), env=envs[label][1],
+                            timeout=timeout)
+            # The warm process runs the command twice when ``hot``: its first run is the
+            # warm one.
+            w["first_run_s"] = w["wall_s"] - (w["hot_s"] or 0.0)
+            runs = rows[label].setdefault("warm_first_runs_s", [])
+            runs.append(w["first_run_s"])
+            if "warm" not in rows[label] or w["first_run_s"] < rows[label]["warm"]["first_run_s"]:
+                rows[label]["warm"] = w
     for label, row in rows.items():
         c, w = row["cold"], row["warm"]
-        # The warm process runs the command twice when ``hot``: its first run is the warm one.
-        w["first_run_s"] = w["wall_s"] - (w["hot_s"] or 0.0)
         tag = name if label == "this" else f"  ({label})"
         print(f"  {tag:<36} cold {c['wall_s']:6.1f} s ({c['compiles']:3d} compilations, "
               f"{c['compiles_over_0_1s']:2d} > 0.1 s, {c['compile_s']:5.1f} s compiling)   warm "
@@ -185,6 +193,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--only", nargs="*", help="run only the commands whose name starts so")
     p.add_argument("--out", default=str(C.RESULTS_DIR / "fixed_costs.json"))
     p.add_argument("--timeout", type=float, default=900.0, help="per run, s")
+    p.add_argument("--warm-repeats", type=int, default=1, metavar="N",
+                   help="warm runs per command (fresh processes, trees interleaved); the "
+                        "fastest is reported, all are recorded (the VM is shared: noisy)")
     p.add_argument("--baseline", metavar="DIR",
                    help="also time the qcm_jax of this checkout, each run beside this one's")
     return p.parse_args(argv)
@@ -211,7 +222,8 @@ def main(argv=None) -> dict:
             work.mkdir()
             hot = not name.startswith(("optimize", "reproduce"))
             result["commands"][name] = run_command(name, argv_, work, hot=hot,
-                                                   timeout=args.timeout, trees=trees)
+                                                   timeout=args.timeout, trees=trees,
+                                                   warm_repeats=args.warm_repeats)
     timed = lsim_per_simulation(3 if args.quick else 5, 1 if args.quick else 3)
     lsim = timed["min_s"]
     result["lsim_s_per_simulation"] = lsim
