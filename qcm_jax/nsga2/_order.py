@@ -20,7 +20,9 @@ sort of one uint32 array:
   uint32, one pass (ties between equal top bits kept in index order, harmless for random keys).
 
 Several independent sorts of the same length also share one call, sorting the rows of a
-(k, N) array.
+(k, N) array. With two objectives one (f1, f2) sort of a generation's parents and offspring
+(`pair_order`) also gives the survivors' order (`subset_order`, one pass). A pop-100 ZDT1
+generation now sorts 11 times (radix passes included), where it sorted 20 times.
 """
 
 from __future__ import annotations
