@@ -122,10 +122,11 @@ def _radix_lexsort(keys, axis: int, bits) -> jax.Array:
     for low in range(0, total, digit_bits):  # least significant digit first
         digit = _digit(fields, low, min(total, low + digit_bits))
         if order is not None:
-            digit = jnp.take_along_axis(digit, order, axis=-1)
+            digit = jnp.take_along_axis(digit, order, axis=-1, mode="promise_in_bounds")
         word = (digit << jnp.uint32(position_bits)) | position
         moved = (lax.sort(word, dimension=len(shape) - 1) & mask).astype(jnp.int32)
-        order = moved if order is None else jnp.take_along_axis(order, moved, axis=-1)
+        order = moved if order is None else jnp.take_along_axis(
+            order, moved, axis=-1, mode="promise_in_bounds")
     return jnp.moveaxis(order, -1, axis)
 
 

@@ -28,8 +28,9 @@ __all__ = ["nondominated_rank", "constrained_rank"]
 
 def _peel_two_objectives(
     f: jax.Array, active: jax.Array, n_stop: int, pair: PairOrder | None = None
-) -> tuple[jax.Array, jax.Array]:
-    """Front index of each active row of a (N, 2) set; -1 for rows not ranked.
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Front index of each active row of a (N, 2) set; -1 for rows not ranked (and the
+    number of fronts, and whether any active row is left unranked).
 
     Inactive rows may hold anything (NaN included): they sort somewhere, never take part.
     `pair` is `pair_order(f)` when the caller has it already.
@@ -45,10 +46,13 @@ def _peel_two_objectives(
     # sorted before its group of duplicates (which are contiguous after the lexsort).
     group_start = pair.group_start
     rank_sorted = jnp.full(n, -1, jnp.int32)
+    # Rows remain while fewer than the active ones are ranked: a count once, not a reduction
+    # in every test of the loop (and the callers' test for unranked rows).
+    n_active = jnp.sum(active, dtype=jnp.int32)
 
     def cond(carry):
-        remaining, _, front, n_ranked = carry
-        return jnp.any(remaining) & (n_ranked < n_stop)
+        _, _, front, n_ranked = carry
+        return (n_ranked < n_active) & (n_ranked < n_stop)
 
     def body(carry):
         remaining, rank_sorted, front, n_ranked = carry
@@ -65,10 +69,10 @@ def _peel_two_objectives(
             n_ranked + jnp.sum(on_front, dtype=jnp.int32),
         )
 
-    _, rank_sorted, n_fronts, _ = lax.while_loop(
+    _, rank_sorted, n_fronts, n_ranked = lax.while_loop(
         cond, body, (remaining, rank_sorted, jnp.int32(0), jnp.int32(0))
     )
-    return jnp.zeros(n, jnp.int32).at[order].set(rank_sorted), n_fronts
+    return jnp.zeros(n, jnp.int32).at[order].set(rank_sorted), n_fronts, n_ranked < n_active
 
 
 WORD_BITS = 32
@@ -120,15 +124,17 @@ def packed_dominance(f: jax.Array, active: jax.Array) -> jax.Array:
 
 def _peel_dominance_matrix(
     f: jax.Array, active: jax.Array, n_stop: int
-) -> tuple[jax.Array, jax.Array]:
-    """Front index of each active row of a (N, M) set from the dominance matrix; -1 if unranked."""
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Front index of each active row of a (N, M) set from the dominance matrix; -1 if unranked
+    (and the number of fronts, and whether any active row is left unranked)."""
     n = f.shape[0]
     dominates = packed_dominance(f, active)
     rank = jnp.full(n, -1, jnp.int32)
+    n_active = jnp.sum(active, dtype=jnp.int32)  # as in `_peel_two_objectives`
 
     def cond(carry):
-        remaining, _, front, n_ranked = carry
-        return jnp.any(remaining) & (n_ranked < n_stop)
+        _, _, front, n_ranked = carry
+        return (n_ranked < n_active) & (n_ranked < n_stop)
 
     def body(carry):
         remaining, rank, front, n_ranked = carry
@@ -139,8 +145,10 @@ def _peel_dominance_matrix(
         rank = jnp.where(on_front, front, rank)
         return remaining & ~on_front, rank, front + 1, n_ranked + jnp.sum(on_front, dtype=jnp.int32)
 
-    _, rank, n_fronts, _ = lax.while_loop(cond, body, (active, rank, jnp.int32(0), jnp.int32(0)))
-    return rank, n_fronts
+    _, rank, n_fronts, n_ranked = lax.while_loop(
+        cond, body, (active, rank, jnp.int32(0), jnp.int32(0))
+    )
+    return rank, n_fronts, n_ranked < n_active
 
 
 def _peel(f, active, n_stop, method, pair=None):
@@ -182,9 +190,8 @@ def nondominated_rank(
     valid = all_columns(jnp.isfinite(f))
     if active is not None:
         valid = valid & active
-    rank, n_fronts = _peel(f, valid, n if n_stop is None else n_stop, method)
-    n_unranked_valid = jnp.sum(valid & (rank < 0))
-    last = n_fronts + (n_unranked_valid > 0)
+    rank, n_fronts, any_unranked = _peel(f, valid, n if n_stop is None else n_stop, method)
+    last = n_fronts + any_unranked
     rank = jnp.where(valid & (rank < 0), n_fronts, rank)
     return jnp.where(valid, rank, last).astype(jnp.int32)
 
@@ -220,17 +227,17 @@ def constrained_rank(
     n = f.shape[0]
     valid = all_columns(jnp.isfinite(f)) & ~excluded
     if violation is None:
-        rank, n_fronts = _peel(f, valid, n if n_stop is None else n_stop, method, pair)
-        unranked = valid & (rank < 0)
-        rank = jnp.where(unranked, n_fronts, rank)
-        return jnp.where(valid, rank, n_fronts + jnp.any(unranked)).astype(jnp.int32)
+        rank, n_fronts, any_unranked = _peel(f, valid, n if n_stop is None else n_stop, method,
+                                             pair)
+        rank = jnp.where(valid & (rank < 0), n_fronts, rank)
+        return jnp.where(valid, rank, n_fronts + any_unranked).astype(jnp.int32)
     valid = valid & ~jnp.isnan(violation)
     feasible = valid & (violation <= 0)
     infeasible = valid & (violation > 0)
-    rank, n_fronts = _peel(f, feasible, n if n_stop is None else n_stop, method, pair)
-    unranked = feasible & (rank < 0)
-    rank = jnp.where(unranked, n_fronts, rank)
-    base = n_fronts + jnp.any(unranked)
+    rank, n_fronts, any_unranked = _peel(f, feasible, n if n_stop is None else n_stop, method,
+                                         pair)
+    rank = jnp.where(feasible & (rank < 0), n_fronts, rank)
+    base = n_fronts + any_unranked
     # Dense rank of the violation among infeasible rows: equal violations share a front.
     v = jnp.where(infeasible, violation, jnp.inf)
     order = lexsort((v,))
@@ -238,6 +245,11 @@ def constrained_rank(
     new_level = jnp.concatenate([jnp.ones(1, bool), v_sorted[1:] != v_sorted[:-1]])
     level_sorted = jnp.cumsum(new_level) - 1
     level = jnp.zeros(n, jnp.int32).at[order].set(level_sorted.astype(jnp.int32))
-    n_levels = jnp.where(jnp.any(infeasible), jnp.max(jnp.where(infeasible, level, -1)) + 1, 0)
+    # Infeasible rows sort first (the others at +inf, with any infeasible one at +inf), so
+    # the highest infeasible level sits at position n_infeasible - 1.
+    n_infeasible = jnp.sum(infeasible, dtype=jnp.int32)
+    n_levels = jnp.where(
+        n_infeasible > 0, level_sorted[jnp.maximum(n_infeasible - 1, 0)].astype(jnp.int32) + 1, 0
+    )
     rank = jnp.where(infeasible, base + level, rank)
     return jnp.where(valid, rank, base + n_levels).astype(jnp.int32)
