@@ -60,11 +60,14 @@ def reproduce(settings: dict, out: Path, *, progress=None, command=None) -> dict
     """Run every part of the paper's study into ``out`` (prepared); returns the summary.
 
     The figures are drawn on a thread of their own while the study goes on
-    (:class:`qcm_jax.figure_writer.FigureWriter`), and NSGA-II's generation compiles meanwhile
-    (:func:`qcm_jax.study.compile_ahead`); the call returns when every file is written.
+    (:class:`qcm_jax.figure_writer.FigureWriter`), and NSGA-II's generation compiles and the
+    reference grid is simulated meanwhile (:func:`qcm_jax.study.start_ahead`); the call
+    returns when every file is written.
     """
     t0 = time.perf_counter()
-    ahead = study.compile_ahead(settings)
+    o = settings["optimize"]
+    grid = (o["grid_fn"], o["grid_xi"]) if min(o["grid_fn"], o["grid_xi"]) >= 2 else None
+    ahead = study.start_ahead(settings, grid)
     with FigureWriter() as figures:
         return _reproduce(settings, out, figures, ahead, t0, progress=progress, command=command)
 
@@ -91,9 +94,7 @@ def _reproduce(settings: dict, out: Path, figures: FigureWriter, ahead, t0: floa
     figures.submit(_sweep_figures, out, sweep, base)
 
     # Fig. 8 and Table 5 (ours)
-    o = settings["optimize"]
-    grid = (o["grid_fn"], o["grid_xi"]) if min(o["grid_fn"], o["grid_xi"]) >= 2 else None
-    opt = study.optimize_study(settings, out, progress=progress, command=command, grid=grid,
+    opt = study.optimize_study(settings, out, progress=progress, command=command,
                                figure_writer=figures, ahead=ahead)
     # Table 5 (the paper's own designs)
     paper = selection.paper_table5()

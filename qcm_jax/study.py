@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -165,28 +166,47 @@ def run_nsga(problem, seeds, *, pop_size, n_generations, ga_seed, checkpoint: Pa
     return result, history
 
 
-def compile_ahead(settings: dict) -> threading.Thread:
-    """Start compiling the study's NSGA-II generation on a thread of its own.
+class Ahead(NamedTuple):
+    """Work of a study started before :func:`optimize_study` runs (:func:`start_ahead`)."""
 
-    The thread runs the study's NSGA-II (the same problem, population and layout as
+    nsga: threading.Thread  # compiling NSGA-II's generation (its result dropped)
+    grid: Future | None  # the reference grid's front, :func:`grid_front`'s result
+
+
+def start_ahead(settings: dict, grid=None) -> Ahead:
+    """Start the parts of the study that depend on its settings alone, on threads of their own.
+
+    One thread runs the study's NSGA-II (the same problem, population and layout as
     :func:`optimize_study`'s) for one generation and forgets the result: what stays is the
     compiled program, in memory (and in the compilation cache where one is on), which
-    :func:`optimize_study` then finds. XLA compiles without holding the interpreter, so a caller
-    with other work first (``reproduce``: roads, the sweep, figures) does it meanwhile. Pass the
-    thread to :func:`optimize_study` (``ahead=``), which waits for it before its own run.
+    :func:`optimize_study` then finds. Another simulates the reference grid ``grid = (n_fn,
+    n_xi)`` (None: none). XLA compiles and simulates without holding the interpreter, so a
+    caller with other work first (``reproduce``: roads, the sweep, figures) does it meanwhile.
+    Pass the result to :func:`optimize_study` (``ahead=``), which waits for each part where it
+    needs it.
     """
+    problem, seeds = problem_from_settings(settings), sc_lib.road_seeds(settings)
+
     def run():
         o = settings["optimize"]
-        seeds = sc_lib.road_seeds(settings)
         try:
-            optimize(problem_from_settings(settings), seeds, pop_size=o["pop"], n_generations=1,
-                     ga_seed=o["ga_seed"], layout=len(seeds))
+            optimize(problem, seeds, pop_size=o["pop"], n_generations=1, ga_seed=o["ga_seed"],
+                     layout=len(seeds))
         except Exception:  # noqa: BLE001 - the study's own run reports whatever this was
             pass
 
     thread = threading.Thread(target=run, name="qcm_jax-nsga2-ahead", daemon=True)
     thread.start()
-    return thread
+    return Ahead(thread, None if grid is None else _in_background(grid_front, problem, seeds,
+                                                                  *grid))
+
+
+def _in_background(function, *args) -> Future:
+    """``function(*args)`` on a thread of its own; its result (or error) from the future."""
+    pool = ThreadPoolExecutor(1, f"qcm_jax-{function.__name__}")
+    future = pool.submit(function, *args)
+    pool.shutdown(wait=False)  # the thread ends with its one job
+    return future
 
 
 def grid_points(problem: DesignProblem, n_fn: int = 300, n_xi: int = 160) -> np.ndarray:
@@ -237,7 +257,7 @@ def _front_columns(problem, x, stats, sds, polished):
 def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, grid=(300, 160),
                    figures: bool = True, polish: bool | None = None, progress=None,
                    command=None, figure_writer=None,
-                   ahead: threading.Thread | None = None) -> dict:
+                   ahead: Ahead | None = None) -> dict:
     """The ``qcm-jax optimize`` run: Pareto set, history, Fig. 8, Table 5; returns a summary.
 
     Args:
@@ -248,7 +268,7 @@ def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, gr
         progress: optional ``callback(n)`` called per generation.
         figure_writer: a :class:`qcm_jax.figure_writer.FigureWriter` to draw the figures on
             (the caller closes it), or None to draw them before returning.
-        ahead: the thread of :func:`compile_ahead`, waited for before NSGA-II runs.
+        ahead: what :func:`start_ahead` started (its grid is this run's, ``grid`` ignored).
     """
     t_start = time.perf_counter()
     o = settings["optimize"]
@@ -267,11 +287,11 @@ def optimize_study(settings: dict, out: Path | None, *, resume: bool = False, gr
     fronts = {}
     # The reference grid does not depend on NSGA-II, which keeps about one core busy: the
     # grid's simulations run beside it.
-    background = ThreadPoolExecutor(1, "qcm_jax-grid")
-    grid_job = None if grid is None else background.submit(grid_front, problem, seeds, *grid)
-    background.shutdown(wait=False)  # the thread ends with its one job
     if ahead is not None:
-        ahead.join()
+        grid_job = ahead.grid
+        ahead.nsga.join()
+    else:
+        grid_job = None if grid is None else _in_background(grid_front, problem, seeds, *grid)
     for name, prob, sd_seeds, ckpt in runs:
         part_meta = {**meta, "problem": meta["problem"] + f" run={name}"}
         result, history = run_nsga(
