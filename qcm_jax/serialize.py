@@ -19,7 +19,7 @@ import numpy as np
 
 from qcm_jax.files import PathLike, atomic_write, atomic_write_text
 
-__all__ = ["load_npz_safe", "to_jsonable", "write_json", "write_npz"]
+__all__ = ["Records", "json_text", "load_npz_safe", "to_jsonable", "write_json", "write_npz"]
 
 
 def to_jsonable(obj: Any) -> Any:
@@ -62,11 +62,97 @@ def _json_key(key: Any) -> str:
     raise TypeError(f"cannot use {type(key).__name__} {key!r} as a JSON object key")
 
 
+class Records:
+    """A table to write as a JSON list of row objects, ``[{name: value, ...}, ...]``.
+
+    Args:
+        columns: ``{name: (n,) array}``, every column as long; floats (NaN and ±inf become
+            ``null``), integers, booleans or strings.
+
+    Formatted column by column (a float as Python writes it, which reads back to the same
+    double), so a table of 10⁵ rows takes a fraction of a second instead of the ~10 s that
+    row dicts through :mod:`json` took.
+    """
+
+    def __init__(self, columns: Mapping[str, Any]):
+        self.columns = {name: np.asarray(values) for name, values in columns.items()}
+        lengths = {len(v) for v in self.columns.values()}
+        if len(lengths) > 1:
+            raise ValueError(f"Records: columns of different lengths {sorted(lengths)}")
+
+    def lines(self) -> list[str]:
+        """One JSON object per row."""
+        cells = [[json.dumps(str(name)) + ": " + token for token in _tokens(values)]
+                 for name, values in self.columns.items()]
+        return ["{" + ", ".join(row) + "}" for row in zip(*cells)]
+
+
+def _tokens(values: np.ndarray) -> list[str]:
+    """The JSON token of each value of a 1-D column."""
+    if values.dtype == np.bool_:
+        return ["true" if v else "false" for v in values.tolist()]
+    if np.issubdtype(values.dtype, np.integer):
+        return [str(v) for v in values.tolist()]
+    if np.issubdtype(values.dtype, np.floating):
+        finite = np.isfinite(values)
+        tokens = [repr(v) for v in values.astype(np.float64).tolist()]
+        for i in np.flatnonzero(~finite):
+            tokens[i] = "null"
+        return tokens
+    if values.dtype.kind in "US":
+        text = values.astype(str)
+        unique, inverse = np.unique(text, return_inverse=True)
+        quoted = [json.dumps(str(u)) for u in unique.tolist()]
+        return [quoted[i] for i in inverse.ravel().tolist()]
+    raise TypeError(f"Records: cannot write a column of dtype {values.dtype} as JSON")
+
+
+def _layout(obj: Any, indent: str | None) -> str:
+    """JSON text of a :func:`to_jsonable` value (with :class:`Records` inside): containers of
+    containers indented by two spaces, a container of scalars on one line, records one row a
+    line; ``indent`` None: all on one line. Encoded by :mod:`json`'s C encoder, which
+    ``json.dumps(indent=...)`` would bypass."""
+    def block(open_, items, close):
+        if not items:
+            return open_ + close
+        if indent is None:
+            return open_ + ", ".join(items) + close
+        inner = indent + "  "
+        return open_ + "\n" + ",\n".join(inner + item for item in items) + "\n" + indent + close
+
+    deeper = None if indent is None else indent + "  "
+    if isinstance(obj, Records):
+        return block("[", obj.lines(), "]")
+    if isinstance(obj, dict) and any(isinstance(v, (dict, list, Records)) for v in obj.values()):
+        return block("{", [f"{json.dumps(k)}: {_layout(v, deeper)}" for k, v in obj.items()], "}")
+    if isinstance(obj, list) and any(isinstance(v, (dict, list, Records)) for v in obj):
+        return block("[", [_layout(v, deeper) for v in obj], "]")
+    return json.dumps(obj, allow_nan=False)
+
+
+def json_text(obj: Any, *, one_line: bool = False) -> str:
+    """``obj`` as strict JSON text laid out as :func:`write_json` writes it (``one_line``: all
+    on one line), without a trailing newline."""
+    return _layout(_with_records(obj), None if one_line else "")
+
+
+def _with_records(obj: Any) -> Any:
+    """:func:`to_jsonable`, leaving :class:`Records` as they are."""
+    if isinstance(obj, Records):
+        return obj
+    if isinstance(obj, Mapping):
+        return {_json_key(k): _with_records(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_with_records(v) for v in obj]
+    return to_jsonable(obj)
+
+
 def write_json(path: PathLike, obj: Any) -> Path:
-    """Write ``obj`` as JSON (indent 2, trailing newline) atomically; see :func:`to_jsonable`
-    for the conversions. The output is strict JSON (no NaN/Infinity tokens)."""
-    text = json.dumps(to_jsonable(obj), indent=2, allow_nan=False) + "\n"
-    return atomic_write_text(path, text)
+    """Write ``obj`` as JSON (trailing newline) atomically; see :func:`to_jsonable` for the
+    conversions and :class:`Records` for tables. The output is strict JSON (no NaN/Infinity
+    tokens): nested containers indented by two spaces, a list or object of plain values on one
+    line, a table one row a line."""
+    return atomic_write_text(path, json_text(obj) + "\n")
 
 
 def _check_plain_arrays(arrays: Mapping[str, Any], what: str) -> dict[str, np.ndarray]:

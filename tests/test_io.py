@@ -31,7 +31,7 @@ from qcm_jax.files import (
     save_figure,
 )
 from qcm_jax.metadata import run_meta
-from qcm_jax.serialize import load_npz_safe, write_json, write_npz
+from qcm_jax.serialize import Records, json_text, load_npz_safe, write_json, write_npz
 
 IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
 
@@ -134,6 +134,38 @@ def test_write_json_numpy_and_nan(tmp_path):
         "e": [True, "x/y", None],
         "7": "int key",
     }
+
+
+def test_records_are_the_rows_json_writes(tmp_path):
+    # A table written column by column reads back as the row dicts the json module writes
+    # (every float to the same double: repr round-trips), one row a line; and one line.
+    rng = np.random.default_rng(1)
+    n = 500
+    columns = {
+        "x": rng.standard_normal(n).astype(np.float32) * 10.0 ** rng.integers(-30, 30, n),
+        "y": np.where(rng.random(n) < 0.1, np.nan, rng.random(n)),
+        "z": np.where(rng.random(n) < 0.05, -np.inf, 1.0),
+        "seed": rng.integers(0, 2**40, n),
+        "safe": rng.random(n) < 0.5,
+        "comfort": rng.choice(np.array(["a little \"uncomfortable\"", "comfortable", "é"]), n),
+    }
+
+    def plain(v):
+        if isinstance(v, np.bool_):
+            return bool(v)
+        if isinstance(v, np.integer):
+            return int(v)
+        if isinstance(v, np.floating):
+            return float(v) if np.isfinite(v) else None
+        return str(v)
+
+    rows = [{k: plain(c[i]) for k, c in columns.items()} for i in range(n)]
+    want = json.loads(json.dumps({"results": rows, "n": n}, allow_nan=False))
+    text = write_json(tmp_path / "r.json", {"results": Records(columns), "n": n}).read_text()
+    assert _strict_json(text) == want
+    assert len(text.splitlines()) == n + 5  # {, "results": [, the rows, ], "n", }
+    assert _strict_json(json_text({"results": Records(columns), "n": n}, one_line=True)) == want
+    assert "\n" not in json_text({"results": Records(columns)}, one_line=True)
 
 
 def test_write_json_rejects_unknown_type_and_leaves_nothing(tmp_path):

@@ -103,13 +103,14 @@ def _cmd_simulate(args) -> int:
     if args.out and _writer():
         out = files.prepare_out_dir(args.out, force=args.force)
         write_csv(out / "results.csv", columns)
-        serialize.write_json(out / "results.json", {"results": tables.rows(columns), "meta": meta})
+        serialize.write_json(out / "results.json",
+                             {"results": serialize.Records(columns), "meta": meta})
         serialize.write_json(out / "meta.json", meta)
     if not _writer():
         return 0
     if args.json:
-        print(json.dumps({"results": tables.rows(columns), "meta": serialize.to_jsonable(meta)},
-                         allow_nan=False))
+        print(serialize.json_text({"results": serialize.Records(columns), "meta": meta},
+                                  one_line=True))
     elif not args.quiet:
         print(f"# {_scenario_text(settings, scenario)}, method = {method}")
         print(tables.format_table(columns, ["f_ns", "xi", "k_s", "b_s", "seed", "acc_rms",
