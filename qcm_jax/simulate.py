@@ -918,6 +918,12 @@ def _chunked(run, scenario: Scenario, k_s, b_s, seeds, dtype, max_batch: int, on
     t_buf = step_bucket(t_in, kernel)
     per_device = LANES * (1 if mesh is None else mesh.size)
     plan = _plan(n_roads, n_designs, max_batch, per_device, t_buf)
+    if plan.rows > MIN_ROWS and t_buf > step_bucket(t_in):
+        # Many roads a chunk (Monte Carlo): the native kernel's one long buffer would be
+        # mostly padding to copy, and it would halve the roads a chunk may hold; such chunks
+        # have shapes of their own anyway. (The kernel never reads past t_in: same numbers.)
+        t_buf = step_bucket(t_in)
+        plan = _plan(n_roads, n_designs, max_batch, per_device, t_buf)
     sizes = np.array([n_settle, t_in], np.int32)
     dt = np.asarray(scenario.dt, dtype)
     total = n_roads * n_designs
