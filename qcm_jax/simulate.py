@@ -929,6 +929,10 @@ def _chunked(run, scenario: Scenario, k_s, b_s, seeds, dtype, max_batch: int, on
     total = n_roads * n_designs
     out = [np.empty(total, dtype) for _ in Metrics._fields[:-1]] + [np.empty(total, np.int32)]
     table_key, table = None, None
+    # Chunks that each drive roads of their own (Monte Carlo) fill one host buffer in turn: a
+    # chunk's roads are read (its results are on the host) before the next overwrites them.
+    reuse = plan.chunks > 1 and plan.rows > MIN_ROWS
+    buffer = np.zeros((plan.rows, t_buf), dtype) if reuse else None
     pack_all = pending = None
     if plan.chunks > 1 and n_designs <= MAX_SHARED_DESIGNS:  # every chunk's designs, once
         # started now, read once the first chunk's roads are made (they overlap)
@@ -943,7 +947,7 @@ def _chunked(run, scenario: Scenario, k_s, b_s, seeds, dtype, max_batch: int, on
         r0 = int(road[0])
         if table_key != r0:  # consecutive chunks of a wide grid drive the same roads
             rows = _pad(seeds[r0 : r0 + plan.rows], plan.rows)
-            table_key, table = r0, _road_buffer(scenario, rows, dtype, t_buf)
+            table_key, table = r0, _road_buffer(scenario, rows, dtype, t_buf, out=buffer)
         road_of = (road - r0).astype(np.int32)
         if pending is None:  # each design's exponential once, however many roads
             uniq, index = np.unique(design, return_inverse=True)
@@ -959,10 +963,15 @@ def _chunked(run, scenario: Scenario, k_s, b_s, seeds, dtype, max_batch: int, on
     return Metrics(*(o.reshape(n_roads, n_designs) for o in out))
 
 
-def _road_buffer(scenario: Scenario, seeds, dtype, length: int) -> np.ndarray:
-    """:func:`drive`'s input sequences of ``seeds``, zero-padded to ``length`` samples."""
+def _road_buffer(scenario: Scenario, seeds, dtype, length: int, out=None) -> np.ndarray:
+    """:func:`drive`'s input sequences of ``seeds``, zero-padded to ``length`` samples; into
+    ``out`` (``(len(seeds), length)``, its padding already zero) when given: a Monte Carlo run's
+    chunks reuse one buffer instead of faulting in a fresh one each (~55 ms per 30 MB here)."""
     roads = drive(scenario, np.asarray(_road_table(scenario, seeds, dtype)), xp=np)
-    return np.pad(roads, ((0, 0), (0, length - roads.shape[1])))
+    if out is None:
+        return np.pad(roads, ((0, 0), (0, length - roads.shape[1])))
+    out[:, : roads.shape[1]] = roads
+    return out
 
 
 @partial(jax.jit, static_argnames=("hold", "comfort", "dtype"))

@@ -133,6 +133,21 @@ def test_batch_equals_one_at_a_time_exactly():
                 np.testing.assert_array_equal(field[0, 0], getattr(batch, name)[j, i], err_msg=name)
 
 
+def test_monte_carlo_chunks_equal_the_whole_run():
+    # One design over many roads, cut into chunks of many roads each (they fill one host road
+    # buffer in turn): every simulation as in one call without chunks, and as on its own.
+    k_s, b_s = DESIGNS[0][:1], DESIGNS[1][:1]
+    seeds = np.arange(70)
+    whole = simulate(PAPER, k_s, b_s, seeds)
+    chunked = simulate(PAPER, k_s, b_s, seeds, max_batch=32)  # 3 chunks of 32 lanes, 33 roads
+    for a, b in zip(whole, chunked):
+        np.testing.assert_array_equal(a, b)
+    for seed in (0, 33, 69):  # the first, the second chunk's first and the last road
+        alone = simulate(PAPER, k_s, b_s, [seed])
+        for a, b in zip(alone, chunked):
+            np.testing.assert_array_equal(np.asarray(a)[0], np.asarray(b)[seed])
+
+
 def test_chunking_and_order_do_not_change_results():
     k_s, b_s = DESIGNS
     seeds = np.arange(5)
