@@ -223,10 +223,14 @@ def road_samples_from(amplitudes, seeds, n_samples: int, *, dtype=jnp.float32,
                       key: jax.Array | None = None) -> jax.Array:
     """:func:`road_samples` from the amplitudes A_i ``(N,)`` (m) and M = ``n_samples``.
 
-    One compiled program per (M, N, number of seeds rounded up to a multiple of
-    :data:`SEED_BLOCK`, dtype): the amplitudes are data, so a new roughness (K, n0, ISO class)
+    Two compiled programs, the phases (per N and number of seeds) and the synthesis (per M,
+    N, number of seeds, dtype), the number of seeds rounded up to a multiple of
+    :data:`SEED_BLOCK`: the amplitudes are data, so a new roughness (K, n0, ISO class)
     compiles nothing, and one road or eight share a program (a road never depends on the
-    other seeds of its batch, so the padding rows change nothing).
+    other seeds of its batch, so the padding rows change nothing). As one program they took
+    ~1.7× longer (125 against 74 µs a road at 2,048 roads, 2 cores; the same bits): XLA fused
+    the phases' hashing into the spectrum's construction, where the FFT's batch no longer ran
+    on both cores.
     """
     seeds = np.atleast_1d(np.asarray(seeds)).reshape(-1)
     n = seeds.size
@@ -234,8 +238,9 @@ def road_samples_from(amplitudes, seeds, n_samples: int, *, dtype=jnp.float32,
     # Host conversions and the default key made inside the program: each eager JAX operation
     # is a small program of its own to trace and look up (~20-50 ms each in a fresh process).
     xp = jnp if isinstance(amplitudes, jax.core.Tracer) else np
-    h = _road_samples(key, np.asarray(padded, dtype=np.uint32), xp.asarray(amplitudes, dtype),
-                      n_samples=n_samples)
+    amplitudes = xp.asarray(amplitudes, dtype)
+    phases = _phases(key, np.asarray(padded, dtype=np.uint32), n_harmonics=amplitudes.shape[0])
+    h = _road_samples(phases, amplitudes, n_samples=n_samples)
     return h if padded.size == n else h[:n]
 
 
@@ -243,11 +248,16 @@ def road_samples_from(amplitudes, seeds, n_samples: int, *, dtype=jnp.float32,
 SEED_BLOCK = 8
 
 
-@functools.partial(jax.jit, static_argnames=("n_samples",))
-def _road_samples(key, seeds, amps, *, n_samples):
-    # One compiled call (cached on disk by the CLI) instead of a dozen small eager ones.
+@functools.partial(jax.jit, static_argnames=("n_harmonics",))
+def _phases(key, seeds, *, n_harmonics):
+    # Compiled calls (cached on disk by the CLI) instead of a dozen small eager ones.
     key = jax.random.PRNGKey(ROAD_STREAM) if key is None else key
-    h = synthesize(amps, road_phases(key, seeds, amps.shape[0]), n_samples)
+    return road_phases(key, seeds, n_harmonics)
+
+
+@functools.partial(jax.jit, static_argnames=("n_samples",))
+def _road_samples(phases, amps, *, n_samples):
+    h = synthesize(amps, phases, n_samples)
     return jnp.concatenate([h, h[..., :1]], axis=-1)
 
 
