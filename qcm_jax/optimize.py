@@ -11,11 +11,11 @@ The paper's problem (eqs. 16–18): find x = (f_ns, ξ_s) in [1, 4] Hz × [0.1, 
   metric is reduced to one number by the mean, a quantile or the worst case.
 
 The objective is the simulator itself, traced into NSGA-II's compiled generation: each
-(case, design) system's exact recurrence is computed once
-(:func:`qcm_jax.simulate.lane_coefficients`) and every (design, case, road) triple is one lane
-of the kernel (:func:`qcm_jax.simulate.lane_statistics`), one kernel call per distinct speed;
-the roads are arguments, so one compiled objective serves any seeds, masses and roughness, and
-its numbers are :func:`qcm_jax.simulate.simulate`'s bit for bit. Designs with constraints are ranked feasibility-first.
+(case, design) system's exact recurrence is computed once and every (design, case, road)
+triple is one lane of the kernel (:func:`qcm_jax.simulate.lane_metrics` with ``system=``), one
+kernel call per distinct speed; the roads are arguments, so one compiled objective serves any
+seeds, masses and roughness, and its numbers are :func:`qcm_jax.simulate.simulate`'s bit for
+bit. Designs with constraints are ranked feasibility-first.
 
 Beyond the paper: each point of a two-objective front can take Pareto-descent steps (the
 min-norm combination of the two gradients, Désidéri's MGDA, which decreases both objectives at
@@ -41,12 +41,10 @@ from qcm_jax import road as road_lib
 from qcm_jax.criteria import COMFORT_LIMIT, SAFE_MARGIN
 from qcm_jax.design import PAPER_SPACE, DesignSpace, hardware, validate_space, vehicle_of
 from qcm_jax.simulate import (
-    LANES,
     Scenario,
     check_dtype,
     drive,
-    lane_coefficients,
-    lane_statistics,
+    lane_metrics,
     settle_steps,
     validate_scenario,
 )
@@ -304,15 +302,15 @@ def _case_vehicles(problem: DesignProblem, x, static=None):
     return out
 
 
-def _lane_vehicle(vehicles, n_designs: int, n_repeat: int, dtype):
-    """One vehicle per lane, lanes case-major then road then design: ``(n_cases · n_repeat ·
-    n_designs,)`` fields, or the vehicle itself when every lane has the same numbers."""
+def _lane_vehicle(vehicles, n_designs: int, dtype):
+    """One vehicle per (case, design) system, case major: ``(n_cases · n_designs,)`` fields,
+    or the vehicle itself when every system has the same numbers."""
     if len(vehicles) == 1 and not any(np.ndim(f) for f in vehicles[0]):
         return vehicles[0]
 
     def lanes(values):
-        return jnp.concatenate([jnp.tile(jnp.broadcast_to(jnp.asarray(v, dtype), (n_designs,)),
-                                         n_repeat) for v in values])
+        return jnp.concatenate([jnp.broadcast_to(jnp.asarray(v, dtype), (n_designs,))
+                                for v in values])
 
     fields = {}
     for name in vehicles[0]._fields:
@@ -354,18 +352,13 @@ def _simulated(problem: DesignProblem, x, data, n_seeds: int) -> Metrics:
         road_of = jnp.concatenate([jnp.repeat(jnp.arange(n_seeds, dtype=jnp.int32) + k * n_seeds,
                                               n) for k in group.k_of_case])
         sizes = jnp.stack([phys.n_settle, jnp.asarray(roads.shape[1], jnp.int32)])
-        # Each system's (case × design) recurrence once, however many roads it drives.
-        pack = lane_coefficients(_lane_vehicle(members, n, 1, dtype),
-                                 jnp.tile(k_s, len(members)), jnp.tile(b_s, len(members)),
-                                 phys.dt, hold=sc.hold, comfort=sc.comfort, dtype=dtype)
+        # Each (case, design) system discretized once, however many roads it drives.
         system = (jnp.arange(len(members))[:, None, None] * n
                   + jnp.zeros((1, n_seeds, 1), jnp.int32) + jnp.arange(n)).reshape(-1)
-        n_lanes = system.shape[0]
-        pad = -n_lanes % LANES
-        system, road_of = (jnp.pad(a, (0, pad), mode="edge") for a in (system, road_of))
-        m = lane_statistics(pack[:, system], roads, road_of, sizes, comfort=sc.comfort,
-                            dtype=dtype, kernel=native.resolve(None))
-        m = Metrics(*(f[:n_lanes] for f in m))
+        m = lane_metrics(_lane_vehicle(members, n, dtype), jnp.tile(k_s, len(members)),
+                         jnp.tile(b_s, len(members)), road_of, roads, sizes, phys.dt,
+                         hold=sc.hold, comfort=sc.comfort, dtype=dtype,
+                         kernel=native.resolve(None), system=system)
         for j, i in enumerate(group.cases):
             per_case[i] = Metrics(*(f.reshape(len(members), n_seeds, n)[j] for f in m))
     return Metrics(*(jnp.stack([jnp.reshape(getattr(m, f), (-1, n)) for m in per_case])

@@ -65,9 +65,7 @@ def reproduce(settings: dict, out: Path, *, progress=None, command=None) -> dict
     returns when every file is written.
     """
     t0 = time.perf_counter()
-    o = settings["optimize"]
-    grid = (o["grid_fn"], o["grid_xi"]) if min(o["grid_fn"], o["grid_xi"]) >= 2 else None
-    ahead = study.start_ahead(settings, grid)
+    ahead = study.start_ahead(settings, study.reference_grid(settings))
     with FigureWriter() as figures:
         return _reproduce(settings, out, figures, ahead, t0, progress=progress, command=command)
 

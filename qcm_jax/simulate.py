@@ -303,7 +303,7 @@ def _lanes_vehicle(vehicle: Vehicle, shape, dtype, *, xp=jnp) -> Vehicle:
 
 def lane_metrics(vehicle: Vehicle, k_s, b_s, road_of, roads, sizes, dt, *, hold: str = "foh",
                  comfort: str = "unweighted", dtype=np.float32, kernel: str | None = None,
-                 unroll: int = 1) -> Metrics:
+                 unroll: int = 1, system=None) -> Metrics:
     """The kernel as a pure, traceable function: one simulation per lane.
 
     Args:
@@ -318,16 +318,23 @@ def lane_metrics(vehicle: Vehicle, k_s, b_s, road_of, roads, sizes, dt, *, hold:
         kernel: ``"native"``, ``"scan"``, ``"auto"`` or None (``$QCM_JAX_KERNEL``, default
             auto); see :mod:`qcm_jax.native`. Both give bit-identical results on CPU, and both
             are differentiable (the native one takes its derivatives from the scan).
+        system: optional ``(n_lanes,)`` int: lane l runs system ``system[l]``, and
+            ``vehicle``, ``k_s``, ``b_s`` (``(n_systems,)``) describe the distinct systems,
+            each discretized once however many roads it drives (the numbers of one system per
+            lane, bit for bit). None: one system per lane.
 
     Returns:
         :class:`Metrics`, each field ``(n_lanes,)``. Lanes are padded to whole SIMD vectors
         inside, so a lane's result never depends on how many lanes there are.
     """
-    n = jnp.shape(k_s)[0]
+    n = jnp.shape(k_s if system is None else system)[0]
     pad = -n % LANES
     pack = lane_coefficients(vehicle, k_s, b_s, dt, hold=hold, comfort=comfort, dtype=dtype)
     road_of = jnp.broadcast_to(jnp.asarray(road_of, jnp.int32), (n,))
     road_of = jnp.pad(road_of, (0, pad), mode="edge") if pad else road_of
+    if system is not None:
+        system = jnp.asarray(system, jnp.int32)
+        pack = pack[:, jnp.pad(system, (0, pad), mode="edge") if pad else system]
     m = lane_statistics(pack, roads, road_of, sizes, comfort=comfort, dtype=dtype, kernel=kernel,
                         unroll=unroll)
     return Metrics(*(x[:n] for x in m))

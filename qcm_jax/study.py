@@ -38,8 +38,8 @@ from qcm_jax.optimize import (
     point_statistics,
 )
 
-__all__ = ["problem_from_settings", "runs_one_road", "run_nsga", "grid_front", "optimize_study",
-           "hypervolume"]
+__all__ = ["problem_from_settings", "runs_one_road", "run_nsga", "reference_grid", "grid_front",
+           "optimize_study", "hypervolume"]
 
 CHECKPOINT = "checkpoint.npz"
 CHECKPOINT_ONE_ROAD = "checkpoint_one_road.npz"
@@ -207,6 +207,13 @@ def _in_background(function, *args) -> Future:
     future = pool.submit(function, *args)
     pool.shutdown(wait=False)  # the thread ends with its one job
     return future
+
+
+def reference_grid(settings: dict):
+    """``(n_fn, n_xi)`` of the study's reference grid sweep, or None when the settings ask for
+    none (fewer than 2 points along an axis)."""
+    o = settings["optimize"]
+    return (o["grid_fn"], o["grid_xi"]) if min(o["grid_fn"], o["grid_xi"]) >= 2 else None
 
 
 def grid_points(problem: DesignProblem, n_fn: int = 300, n_xi: int = 160) -> np.ndarray:

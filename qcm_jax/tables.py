@@ -10,7 +10,7 @@ import numpy as np
 
 from qcm_jax import criteria
 
-__all__ = ["simulation_columns", "rows", "format_table", "markdown_table"]
+__all__ = ["simulation_columns", "format_table", "markdown_table"]
 
 
 def simulation_columns(metrics, fn, xi, k_s, b_s, seeds, *, speed, road_k, static_force) -> dict:
@@ -51,28 +51,6 @@ def simulation_columns(metrics, fn, xi, k_s, b_s, seeds, *, speed, road_k, stati
         "safe": criteria.is_safe(fdyn, static_force),
         "status": np.where(status == 0, "ok", "nonfinite"),
     }
-
-
-def rows(columns: dict) -> list[dict]:
-    """Columns → a list of JSON-ready dicts (Python scalars, NaN → None)."""
-    names = list(columns)
-    n = len(next(iter(columns.values())))
-    out = []
-    for i in range(n):
-        row = {}
-        for name in names:
-            v = columns[name][i]
-            if isinstance(v, (np.bool_, bool)):
-                v = bool(v)
-            elif isinstance(v, (np.integer,)):
-                v = int(v)
-            elif isinstance(v, (np.floating, float)):
-                v = None if not np.isfinite(v) else float(v)
-            else:
-                v = str(v)
-            row[name] = v
-        out.append(row)
-    return out
 
 
 def format_table(columns: dict, names=None, *, max_rows: int = 40,

@@ -404,11 +404,6 @@ def _resume_settings(args, given: bool) -> dict:
     return saved_settings
 
 
-def _grid(settings):
-    o = settings["optimize"]
-    return (o["grid_fn"], o["grid_xi"]) if o["grid_fn"] >= 2 and o["grid_xi"] >= 2 else None
-
-
 def _cmd_optimize(args) -> int:
     from qcm_jax import files, serialize, study
     from qcm_jax.metadata import run_meta
@@ -438,7 +433,8 @@ def _cmd_optimize(args) -> int:
 
     with input_errors():
         problem = study.problem_from_settings(settings)
-        _check_optimize_sizes(settings, None if args.no_grid else _grid(settings), problem)
+        grid = None if args.no_grid else study.reference_grid(settings)
+        _check_optimize_sizes(settings, grid, problem)
         validate_problem(problem)
         if out_dir is not None and not args.resume and _writer():
             files.check_out_dir(out_dir, force=args.force)
@@ -457,7 +453,7 @@ def _cmd_optimize(args) -> int:
     with Progress(o["generations"] * runs, "optimize", enabled=_progress_enabled(args)) as bar:
         summary = study.optimize_study(
             settings, out_dir if _writer() else None, resume=bool(args.resume),
-            grid=None if args.no_grid else _grid(settings), figures=not args.no_figures,
+            grid=grid, figures=not args.no_figures,
             progress=bar.update, command=[PROG, *sys.argv[1:]],
         )
     if not args.quiet and _writer():
@@ -484,7 +480,7 @@ def _cmd_reproduce(args) -> int:
     from qcm_jax.optimize import validate_problem
     from qcm_jax.progress import Progress
     from qcm_jax.reproduce import reproduce
-    from qcm_jax.study import problem_from_settings
+    from qcm_jax.study import problem_from_settings, reference_grid
     from qcm_jax.sweep import check_grid_size
 
     if args.opt_seeds is None and not args.config:
@@ -493,7 +489,7 @@ def _cmd_reproduce(args) -> int:
     _enable_x64(settings)
     with input_errors():
         problem = problem_from_settings(settings)
-        _check_optimize_sizes(settings, _grid(settings), problem)
+        _check_optimize_sizes(settings, reference_grid(settings), problem)
         check_grid_size(1005 * settings["simulation"]["seeds"], settings["simulation"]["seeds"])
         validate_problem(problem)
         if _writer():
@@ -546,11 +542,11 @@ def _cmd_config(args) -> int:
     # The checks across fields (fn_min < fn_max, dt against the wheel hop, ...) that every
     # other command makes, so that what config prints is something they would accept.
     from qcm_jax.optimize import validate_problem
-    from qcm_jax.study import problem_from_settings
+    from qcm_jax.study import problem_from_settings, reference_grid
 
     with input_errors():
         problem = problem_from_settings(settings)
-        _check_optimize_sizes(settings, _grid(settings), problem)
+        _check_optimize_sizes(settings, reference_grid(settings), problem)
         validate_problem(problem)
     sys.stdout.write(config.format_scenario(settings, scenario.SCHEMA,
                                             header="effective settings (qcm-jax config)"))
