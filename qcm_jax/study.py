@@ -189,8 +189,9 @@ def start_ahead(settings: dict, grid=None) -> Ahead:
 
     def run():
         o = settings["optimize"]
-        try:
-            optimize(problem, seeds, pop_size=o["pop"], n_generations=1, ga_seed=o["ga_seed"],
+        try:  # optimize_study's own call, for one generation and without files
+            run_nsga(problem, seeds, pop_size=o["pop"], n_generations=1, ga_seed=o["ga_seed"],
+                     checkpoint=None, checkpoint_every=1, resume=False, meta={},
                      layout=len(seeds))
         except Exception:  # noqa: BLE001 - the study's own run reports whatever this was
             pass
