@@ -327,6 +327,7 @@ def road_sets(scenario, seeds, roads=None, *, dtype=np.float32) -> list[RoadSet]
     """
     from qcm_jax.road import (periodogram, psd_at_n0, road_grid, road_k, road_samples,
                               whole_blocks)
+    from qcm_jax.simulate import kernel_name, road_buffer, step_bucket
 
     spec, speed, dt = scenario.road, float(scenario.speed), float(scenario.dt)
     seeds = np.atleast_1d(np.asarray(seeds))
@@ -347,8 +348,13 @@ def road_sets(scenario, seeds, roads=None, *, dtype=np.float32) -> list[RoadSet]
     out = []
     for label, k in roads:
         one = spec._replace(k=float(k), iso_class=None)
-        h = np.asarray(road_samples(one, whole_blocks(seeds), speed, dt,
-                                    dtype=dtype))[: seeds.size]
+        # The closed period through the simulation's own road program and buffer length (the
+        # road's layout is data): a run that describes its roads and simulates them compiles
+        # one road program, not two. The same numbers as road_samples'.
+        closed = scenario._replace(road=one, transient="include")
+        buffer = step_bucket(n_samples + 1, kernel_name())
+        h = np.asarray(road_buffer(closed, whole_blocks(seeds), dtype, buffer))
+        h = h[: seeds.size, : n_samples + 1]
         n, g = periodogram(h, length)
         keep = n <= one.n_max * (1 + 1e-9)
         desc = [describe(row, dx, periodic=True, n_max=one.n_max) for row in h]

@@ -39,6 +39,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from qcm_jax import profiles
 from qcm_jax.programs import Program
@@ -242,14 +243,11 @@ def road_samples_from(amplitudes, seeds, n_samples: int, *, dtype=jnp.float32,
                       key: jax.Array | None = None) -> jax.Array:
     """:func:`road_samples` from the amplitudes A_i ``(N,)`` (m) and M = ``n_samples``.
 
-    Two compiled programs, the phases (per N and number of seeds) and the synthesis (per M,
-    N, number of seeds, dtype), the number of seeds rounded up to a multiple of
+    One compiled program (:func:`_roads`: the phases, the synthesis and the closed period),
+    per M, N, number of seeds and dtype, the number of seeds rounded up to a multiple of
     :data:`SEED_BLOCK`: the amplitudes are data, so a new roughness (K, n0, ISO class)
     compiles nothing, and one road or eight share a program (a road never depends on the
-    other seeds of its batch, so the padding rows change nothing). As one program they took
-    ~1.7× longer (125 against 74 µs a road at 2,048 roads, 2 cores; the same bits): XLA fused
-    the phases' hashing into the spectrum's construction, where the FFT's batch no longer ran
-    on both cores.
+    other seeds of its batch, so the padding rows change nothing).
     """
     seeds = np.atleast_1d(np.asarray(seeds)).reshape(-1)
     n = seeds.size
@@ -258,8 +256,8 @@ def road_samples_from(amplitudes, seeds, n_samples: int, *, dtype=jnp.float32,
     # is a small program of its own to trace and look up (~20-50 ms each in a fresh process).
     xp = jnp if isinstance(amplitudes, jax.core.Tracer) else np
     amplitudes = xp.asarray(amplitudes, dtype)
-    phases = _phases(key, np.asarray(padded, dtype=np.uint32), n_harmonics=amplitudes.shape[0])
-    h = _road_samples(phases, amplitudes, n_samples=n_samples)
+    h = _roads(key, np.asarray(padded, dtype=np.uint32), amplitudes,
+               drive_index(n_samples, None).astype(np.int32), n_samples=n_samples)
     return h if padded.size == n else h[:n]
 
 
@@ -301,7 +299,7 @@ def drive_rows(roads, n_settle: int | None):
 def road_inputs(spec: RoadSpec, seeds, speed: float, dt: float, *, n_settle: int | None,
                 length: int, dtype=jnp.float32, key: jax.Array | None = None) -> jax.Array:
     """:func:`drive_rows` of :func:`road_samples`, zero-padded to ``length`` samples:
-    ``(n_seeds, length)`` on the device, made by one compiled program after the phases'.
+    ``(n_seeds, length)`` on the device, made by one compiled program.
 
     The simulation driver's road buffer: synthesis, lead-in and padding with no trip through
     the host (a Monte Carlo chunk of ~2,000 roads is ~65 MB each way). The same numbers as
@@ -312,33 +310,38 @@ def road_inputs(spec: RoadSpec, seeds, speed: float, dt: float, *, n_settle: int
     n_samples, road_length = road_grid(spec, speed, dt)
     amps = np.asarray(harmonic_amplitudes(spec, road_length), dtype)  # a concrete spec
     seeds = np.atleast_1d(np.asarray(seeds, dtype=np.uint32)).reshape(-1)
-    phases = _phases(key, seeds, n_harmonics=amps.shape[0])
-    return _road_inputs(phases, amps, n_samples=n_samples, n_settle=n_settle, length=length)
-
-
-@functools.partial(Program, static_argnames=("n_harmonics",))
-def _phases(key, seeds, *, n_harmonics):
-    # Compiled calls (cached on disk by the CLI) instead of a dozen small eager ones.
-    key = jax.random.PRNGKey(ROAD_STREAM) if key is None else key
-    return road_phases(key, seeds, n_harmonics)
+    index = drive_index(n_samples, n_settle)
+    if index.size > length:
+        raise ValueError(f"road_inputs: length = {length} cannot hold the {index.size} "
+                         "samples driven")
+    index = np.concatenate([index, np.full(length - index.size, n_samples)]).astype(np.int32)
+    return _roads(key, seeds, amps, index, n_samples=n_samples)
 
 
 @functools.partial(Program, static_argnames=("n_samples",))
-def _road_samples(phases, amps, *, n_samples):
+def _roads(key, seeds, amps, index, *, n_samples):
+    """Roads of ``seeds`` as ``(n_seeds, len(index))`` samples: the period h_0 … h_{M−1} and a
+    zero as h_M, taken at ``index`` (ints in 0 … M): a closed period, a lead-in and a period,
+    zero padding, whatever the caller lays out. One program per M, N, number of seeds and
+    length: the layout is data, so a lead-in, a padded buffer or a closed period of the same
+    length share it.
+
+    The phases are drawn inside a conditional that is always taken (``index[0] >= 0``, a
+    value XLA cannot know): a conditional's result is a buffer of its own, so the hashing
+    stays one vectorized loop. Without it XLA fuses the hashing into the padded spectrum's
+    loop, element by element (~1.6× the road's time, one core or two); an optimization
+    barrier does not stop that (XLA:CPU expands barriers before fusion). As two programs
+    they cost a compilation more (~0.1 s).
+    """
+    key = jax.random.PRNGKey(ROAD_STREAM) if key is None else key
+    n_harm = amps.shape[0]
+    phases = lax.cond(index[0] >= 0, lambda: road_phases(key, seeds, n_harm),
+                      lambda: jnp.zeros((seeds.shape[0], n_harm), jnp.float32))
     h = synthesize(amps, phases, n_samples)
-    return jnp.concatenate([h, h[..., :1]], axis=-1)
-
-
-@functools.partial(Program, static_argnames=("n_samples", "n_settle", "length"))
-def _road_inputs(phases, amps, *, n_samples, n_settle, length):
     # One gather from the period and a zero column (index M) lays out lead-in, period and
-    # padding: 2 kernels where slices, a concatenation and a pad were 4 (compile 0.12 -> 0.08
-    # s; ~1.4x faster a road at 1,024 roads, the same numbers).
-    h = synthesize(amps, phases, n_samples)
+    # padding: 2 kernels where slices, a concatenation and a pad were 4.
     h = jnp.concatenate([h, jnp.zeros_like(h[..., :1])], axis=-1)
-    index = drive_index(n_samples, n_settle)
-    index = np.concatenate([index, np.full(length - index.size, n_samples)]).astype(np.int32)
-    return h[..., index]
+    return jnp.take(h, index, axis=-1, mode="clip")
 
 
 def periodogram(h, road_length: float):
