@@ -124,9 +124,13 @@ def expm(M):
             total = total + t
         return total
 
-    R = block(4)
-    for j in (3, 2, 1, 0):
-        R = _matmul(R, X4) + block(j)
+    # Horner in X⁴ as a loop: each step's R is a buffer. Unrolled, XLA fused every step into
+    # the next and recomputed the previous R for each of its n reads (14 × 14 blocks, the W_k
+    # system: 89 against 12 ms a 1,024 batch; 6 × 6: 2.0 against 1.5 ms). The same operations
+    # in the same order; where XLA had contracted a product and a sum differently, an element
+    # can differ in its last bit (a few matrices in a hundred random ones with squarings).
+    R, _ = lax.scan(lambda R, b: (_matmul(R, X4) + b, None), block(4),
+                    jnp.stack([block(j) for j in (3, 2, 1, 0)]))
 
     def square(R, i):
         needed = i < s
