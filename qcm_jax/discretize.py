@@ -113,9 +113,10 @@ def expm(M):
     s = jnp.maximum(jnp.ceil(jnp.log2(norm / _THETA)), 0.0)
     X = X * jnp.exp2(-s)
     eye = jnp.broadcast_to(jnp.eye(n, dtype=X.dtype)[:, :, None], X.shape)
-    X2 = _matmul(X, X)
+    # X² and X⁴ by two squarings in a loop, so that X³ = X²·X reads X² from a buffer (fused,
+    # X² was recomputed for each of its n reads).
+    _, (X2, X4) = lax.scan(lambda P, _: (_matmul(P, P),) * 2, X, None, length=2)
     powers = [eye, X, X2, _matmul(X2, X)]
-    X4 = _matmul(X2, X2)
 
     def block(j):  # Σ_i c_{4j+i} X^i, i < 4
         terms = [_TAYLOR[4 * j + i] * powers[i] for i in range(4) if 4 * j + i <= _DEGREE]
