@@ -138,7 +138,7 @@ def run_kernel_only(sc, batches, repeats: int, peak_gflops: float):
 
     from qcm_jax import native
     from qcm_jax import road as road_lib
-    from qcm_jax.simulate import _c_masks, _coefficients, _lanes_vehicle, _pack, drive, n_steps
+    from qcm_jax.simulate import _c_masks, _lanes_vehicle, _pack, _recurrence, drive, n_steps
 
     steps = n_steps(sc)
     rows = []
@@ -149,10 +149,10 @@ def run_kernel_only(sc, batches, repeats: int, peak_gflops: float):
                                                 dtype=np.float32))
         lanes = n_seeds * n_designs  # road major, as simulate lays a grid out
         veh = _lanes_vehicle(sc.vehicle, (lanes,), np.float32)
-        coef = _coefficients(veh, jnp.asarray(np.tile(k_s, n_seeds), jnp.float32),
-                             jnp.asarray(np.tile(b_s, n_seeds), jnp.float32), sc.dt,
-                             hold=sc.hold, comfort=sc.comfort, dtype=np.dtype(np.float32))
-        pack, mask = _pack(coef, veh.static_force)
+        rec = _recurrence(veh, jnp.asarray(np.tile(k_s, n_seeds), jnp.float32),
+                          jnp.asarray(np.tile(b_s, n_seeds), jnp.float32), sc.dt,
+                          hold=sc.hold, comfort=sc.comfort, dtype=np.dtype(np.float32))
+        pack, mask = _pack(rec, veh.static_force), _c_masks(sc.comfort)[0]
         road_of = jnp.repeat(jnp.arange(n_seeds, dtype=jnp.int32), n_designs)
         sizes = jnp.array([0, roads.shape[1]], jnp.int32)
         call = jax.jit(lambda p, r: native.recurrence(

@@ -231,8 +231,20 @@ def _c_masks(comfort: str) -> tuple[int, int]:
     return bits(with_damper), bits(damper_only)
 
 
-def _coefficients(vehicle: Vehicle, k_s, b_s, dt, *, hold: str, comfort: str,
-                  dtype) -> _Coefficients:
+class _Recurrence(NamedTuple):
+    """:class:`_Coefficients` as arrays, the lanes first: ``a (L, n, n)``, ``g (L, n)``,
+    ``b1 (L, n)``, ``c (L, m, n)`` (structural zeros exact), ``du (L, m)``, ``dv (L,)``."""
+
+    a: jax.Array
+    g: jax.Array
+    b1: jax.Array
+    c: jax.Array
+    du: jax.Array
+    dv: jax.Array
+
+
+def _recurrence(vehicle: Vehicle, k_s, b_s, dt, *, hold: str, comfort: str,
+                dtype) -> _Recurrence:
     """The exact discrete recurrence of each lane, from its vehicle, design and ``dt`` (s).
 
     Every argument may be traced: ``vehicle``'s fields and ``k_s``, ``b_s`` broadcast to the
@@ -254,16 +266,24 @@ def _coefficients(vehicle: Vehicle, k_s, b_s, dt, *, hold: str, comfort: str,
     C = C.astype(dtype)
     D = D.astype(dtype)
     du = (C @ b1)[..., 0] + D[..., 0]
-    b1 = b1[..., 0]
+    c = jnp.where(_c_structure(comfort), C, jnp.zeros((), dtype))
+    return _Recurrence(disc.a, g, b1[..., 0], c, du, 0.5 * r[:, 0, 0] * D[:, _FDYN, 0])
+
+
+def _coefficients(vehicle: Vehicle, k_s, b_s, dt, *, hold: str, comfort: str,
+                  dtype) -> _Coefficients:
+    """:func:`_recurrence` as per-lane ``(n_lanes,)`` fields, nested lists by index (what the
+    ``lax.scan`` kernel and the trajectories step with)."""
+    rec = _recurrence(vehicle, k_s, b_s, dt, hold=hold, comfort=comfort, dtype=dtype)
     nonzero = _c_structure(comfort)
-    n = A.shape[-1]
+    n, m = rec.a.shape[-1], rec.c.shape[1]
     return _Coefficients(
-        a=[[disc.a[:, i, j] for j in range(n)] for i in range(n)],
-        g=[g[:, i] for i in range(n)],
-        b1=[b1[:, i] for i in range(n)],
-        c=[[C[:, m, j] if nonzero[m, j] else None for j in range(n)] for m in range(C.shape[1])],
-        du=[du[:, m] for m in range(C.shape[1])],
-        dv=0.5 * r[:, 0, 0] * D[:, _FDYN, 0],
+        a=[[rec.a[:, i, j] for j in range(n)] for i in range(n)],
+        g=[rec.g[:, i] for i in range(n)],
+        b1=[rec.b1[:, i] for i in range(n)],
+        c=[[rec.c[:, k, j] if nonzero[k, j] else None for j in range(n)] for k in range(m)],
+        du=[rec.du[:, k] for k in range(m)],
+        dv=rec.dv,
     )
 
 
@@ -369,8 +389,8 @@ def lane_coefficients(vehicle: Vehicle, k_s, b_s, dt, *, hold: str = "foh",
     # zeros), and change the last bits. Every context computes the same thing.
     veh, k_s, b_s, dt = lax.optimization_barrier(
         (veh, lanes(k_s), lanes(b_s), jnp.asarray(dt, dtype)))
-    coef = _coefficients(veh, k_s, b_s, dt, hold=hold, comfort=comfort, dtype=dtype)
-    return _pack(coef, veh.static_force)[0]
+    rec = _recurrence(veh, k_s, b_s, dt, hold=hold, comfort=comfort, dtype=dtype)
+    return _pack(rec, veh.static_force)
 
 
 def lane_statistics(pack, roads, road_of, sizes, *, comfort: str = "unweighted",
@@ -607,13 +627,13 @@ def _sample_after(u_t, t, u_prev, u, n_valid):
     return jnp.where(t + 1 < n_valid, after, (u + u) - u_prev)
 
 
-def _pack(coef: _Coefficients, f_static):
-    """``(K, n_lanes)`` rows in the native kernel's order, and the nonzero mask of C."""
-    zero = jnp.zeros_like(coef.g[0])
-    c_rows = [c if c is not None else zero for row in coef.c for c in row]
-    mask = sum(1 << i for i, c in enumerate(c for row in coef.c for c in row) if c is not None)
-    rows = [a for row in coef.a for a in row] + list(coef.g) + list(coef.b1) + c_rows
-    return jnp.stack(rows + list(coef.du) + [coef.dv, f_static]), mask
+def _pack(rec: _Recurrence, f_static):
+    """``(K, n_lanes)`` rows in the native kernel's order: A_d (row major), g, B_1, C (row
+    major, structural zeros included), C B_1 + D, dv, F_stat. One transpose of the lanes'
+    arrays (slicing them into K rows and stacking those was K kernels of their own)."""
+    lanes = rec.a.shape[0]
+    return jnp.concatenate([rec.a.reshape(lanes, -1), rec.g, rec.b1, rec.c.reshape(lanes, -1),
+                            rec.du, rec.dv[:, None], f_static[:, None]], axis=1).T
 
 
 def _unpack(pack, n: int, m: int, mask: int):
