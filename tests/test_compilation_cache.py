@@ -67,16 +67,16 @@ def _program_run(cache, out, **env):
 
 def test_a_warm_process_runs_kept_programs_without_tracing_them(tmp_path):
     # qcm_jax.programs: the first process traces, compiles and keeps the driver's programs
-    # (coefficients, phases, roads, kernel); the next traces nothing and gets the same bits;
+    # (coefficients, roads, kernel); the next traces nothing and gets the same bits;
     # a damaged entry is compiled again, never an error.
     cache = tmp_path / "xla"
     # JAX's own cache first (QCM_JAX_PROGRAMS=off): a program kept later must be compiled
     # afresh, since an executable read back from JAX's cache serializes without its kernels
-    assert _program_run(cache, tmp_path / "z.npy", QCM_JAX_PROGRAMS="off") >= 4
+    assert _program_run(cache, tmp_path / "z.npy", QCM_JAX_PROGRAMS="off") >= 3
     assert not (cache / "programs").exists()
-    assert _program_run(cache, tmp_path / "a.npy") >= 4
+    assert _program_run(cache, tmp_path / "a.npy") >= 3
     kept = sorted((cache / "programs").glob("*.exe"))
-    assert len(kept) >= 4
+    assert len(kept) >= 3
     assert _program_run(cache, tmp_path / "b.npy") == 0
     np.testing.assert_array_equal(np.load(tmp_path / "a.npy"), np.load(tmp_path / "b.npy"))
     np.testing.assert_array_equal(np.load(tmp_path / "a.npy"), np.load(tmp_path / "z.npy"))
