@@ -113,9 +113,10 @@ def expm(M):
     s = jnp.maximum(jnp.ceil(jnp.log2(norm / _THETA)), 0.0)
     X = X * jnp.exp2(-s)
     eye = jnp.broadcast_to(jnp.eye(n, dtype=X.dtype)[:, :, None], X.shape)
-    # X² and X⁴ by two squarings in a loop, so that X³ = X²·X reads X² from a buffer (fused,
-    # X² was recomputed for each of its n reads).
-    _, (X2, X4) = lax.scan(lambda P, _: (_matmul(P, P),) * 2, X, None, length=2)
+    # X² and X⁴ by two squarings in a loop, which also hands X back: every later product reads
+    # X and X² from buffers (fused, each read recomputed X² or the scaling's exp2).
+    _, (P, P2) = lax.scan(lambda P, _: (_matmul(P, P), (P, _matmul(P, P))), X, None, length=2)
+    X, X2, X4 = P[0], P2[0], P2[1]
     powers = [eye, X, X2, _matmul(X2, X)]
 
     def block(j):  # Σ_i c_{4j+i} X^i, i < 4
