@@ -289,9 +289,11 @@ def objective_args(problem: DesignProblem, seeds, *, first_road_only: bool = Fal
         length = step_bucket(t_in, native.resolve(None))
         rows = [road_buffer(sc._replace(road=_road_spec(problem, k)), seeds, dtype, length)
                 for k in group.ks]
-        roads = rows[0] if len(rows) == 1 else jnp.concatenate(rows, axis=0)
-        if roads.shape[0] == 1:
-            roads = jnp.concatenate([roads, roads], axis=0)
+        if len(rows) > 1 or rows[0].shape[0] == 1:  # joined on the host: no eager program
+            rows = [np.asarray(r) for r in rows]
+            roads = np.concatenate(rows if len(rows) > 1 else rows * 2, axis=0)
+        else:
+            roads = rows[0]
         data.append((roads, np.asarray(t_in, np.int32)))
     return tuple(data), _physics(problem, first_road_only)
 

@@ -33,6 +33,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import importlib.metadata
 import os
 import pickle
 import re
@@ -125,10 +126,9 @@ def _environment() -> str:
             if path.suffix in (".py", ".cc", ".h") and "__pycache__" not in path.parts:
                 digest.update(str(path.relative_to(package)).encode())
                 digest.update(path.read_bytes())
-        try:
-            import evosax
-            evosax_version = getattr(evosax, "__version__", "?")
-        except ImportError:  # pragma: no cover - a dependency
+        try:  # the installed version, without importing evosax (~0.4 s)
+            evosax_version = importlib.metadata.version("evosax")
+        except importlib.metadata.PackageNotFoundError:  # pragma: no cover - a dependency
             evosax_version = "none"
         devices = jax.devices()
         env = sorted((k, v) for k, v in os.environ.items()

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-from evosax.algorithms.population_based.simple_ga import mutation as evosax_gaussian_mutation
 
 __all__ = [
     "uniform_from_bits",
@@ -230,7 +229,11 @@ def gaussian_noise(key: jax.Array, shape) -> jax.Array:
     algorithm's random stream (not any simulation) changes with the global jax_enable_x64
     flag; for a given flag it is bit-reproducible.
     """
-    return evosax_gaussian_mutation(key, jnp.zeros(shape, jnp.result_type(float)), 1.0)
+    # Imported where it is traced (~0.4 s, flax and optax with it): a process that loads
+    # NSGA-II's kept programs (qcm_jax.programs) never traces this, so never pays for it.
+    from evosax.algorithms.population_based.simple_ga import mutation
+
+    return mutation(key, jnp.zeros(shape, jnp.result_type(float)), 1.0)
 
 
 def gaussian_from_bits(noise, bits, x, sigma, lower, upper, *, prob_var, scale=None):
