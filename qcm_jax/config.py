@@ -28,6 +28,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from qcm_jax.errors import InputError
 
 __all__ = [
@@ -148,7 +150,17 @@ class Field:
             return self._check_scalar(value)
         if not isinstance(value, (list, tuple)):
             raise _Invalid(f"expected a list, e.g. [1.0, 2.0] ({self.describe()})")
-        out = []
+        if self.element_kind == "float" and self.choices is None and value \
+                and set(map(type, value)) == {float}:  # the CLI's lists: checked at C speed
+            values = np.asarray(value, np.float64)
+            ok = np.isfinite(values)
+            for bound, holds in ((self.minimum, np.greater_equal), (self.maximum, np.less_equal),
+                                 (self.gt, np.greater), (self.lt, np.less)):
+                if bound is not None:
+                    ok &= holds(values, bound)
+            if ok.all():
+                return list(value)
+        out = []  # element by element: also what names the first bad one
         for i, element in enumerate(value):
             try:
                 out.append(self._check_scalar(element))

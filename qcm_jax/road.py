@@ -39,7 +39,6 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
 from qcm_jax import profiles
 from qcm_jax.programs import Program
@@ -58,6 +57,7 @@ __all__ = [
     "road_phases",
     "harmonic_amplitudes",
     "synthesize",
+    "spectrum",
     "direct_sum",
     "road_samples",
     "road_samples_from",
@@ -182,6 +182,12 @@ def synthesize(amplitudes: jax.Array, phases: jax.Array, n_samples: int) -> jax.
     Returns:
         ``(..., M)`` heights in m, in the dtype of ``amplitudes``.
     """
+    return _irfft(spectrum(amplitudes, phases, n_samples), n_samples)
+
+
+def spectrum(amplitudes: jax.Array, phases: jax.Array, n_samples: int) -> jax.Array:
+    """:func:`synthesize`'s half spectrum, ``(..., M // 2 + 1)`` complex: bin i of the inverse
+    real FFT holds X_i = (M/2)·A_i·e^{iφ_i} for i = 1 … N, the other bins zero."""
     n_harm = amplitudes.shape[-1]
     if n_samples <= 2 * n_harm:
         raise ValueError(f"synthesize: {n_samples} samples cannot hold {n_harm} harmonics")
@@ -192,8 +198,12 @@ def synthesize(amplitudes: jax.Array, phases: jax.Array, n_samples: int) -> jax.
     # Bins 0 and N+1 … M/2 are zero. Padded rather than scattered into a zero spectrum: the
     # same numbers, ~20 µs a road less (the scatter was a kernel of its own).
     edges = [(0, 0)] * (coeffs.ndim - 1) + [(1, n_samples // 2 - n_harm)]
-    spectrum = jnp.pad(coeffs, edges)
-    return jnp.fft.irfft(spectrum, n=n_samples, axis=-1).astype(real)
+    return jnp.pad(coeffs, edges)
+
+
+def _irfft(half_spectrum, n_samples: int):
+    real = jnp.real(half_spectrum).dtype
+    return jnp.fft.irfft(half_spectrum, n=n_samples, axis=-1).astype(real)
 
 
 def direct_sum(amplitudes, phases, x, road_length: float):
@@ -243,8 +253,8 @@ def road_samples_from(amplitudes, seeds, n_samples: int, *, dtype=jnp.float32,
                       key: jax.Array | None = None) -> jax.Array:
     """:func:`road_samples` from the amplitudes A_i ``(N,)`` (m) and M = ``n_samples``.
 
-    One compiled program (:func:`_roads`: the phases, the synthesis and the closed period),
-    per M, N, number of seeds and dtype, the number of seeds rounded up to a multiple of
+    :func:`_roads`' compiled programs (the phases, the spectrum, the FFT and the closed
+    period), the number of seeds rounded up to a multiple of
     :data:`SEED_BLOCK`: the amplitudes are data, so a new roughness (K, n0, ISO class)
     compiles nothing, and one road or eight share a program (a road never depends on the
     other seeds of its batch, so the padding rows change nothing).
@@ -257,7 +267,7 @@ def road_samples_from(amplitudes, seeds, n_samples: int, *, dtype=jnp.float32,
     xp = jnp if isinstance(amplitudes, jax.core.Tracer) else np
     amplitudes = xp.asarray(amplitudes, dtype)
     h = _roads(key, np.asarray(padded, dtype=np.uint32), amplitudes,
-               drive_index(n_samples, None).astype(np.int32), n_samples=n_samples)
+               drive_index(n_samples, None).astype(np.int32), n_samples)
     return h if padded.size == n else h[:n]
 
 
@@ -299,7 +309,7 @@ def drive_rows(roads, n_settle: int | None):
 def road_inputs(spec: RoadSpec, seeds, speed: float, dt: float, *, n_settle: int | None,
                 length: int, dtype=jnp.float32, key: jax.Array | None = None) -> jax.Array:
     """:func:`drive_rows` of :func:`road_samples`, zero-padded to ``length`` samples:
-    ``(n_seeds, length)`` on the device, made by one compiled program.
+    ``(n_seeds, length)`` on the device, made by :func:`_roads`' compiled programs.
 
     The simulation driver's road buffer: synthesis, lead-in and padding with no trip through
     the host (a Monte Carlo chunk of ~2,000 roads is ~65 MB each way). The same numbers as
@@ -315,31 +325,49 @@ def road_inputs(spec: RoadSpec, seeds, speed: float, dt: float, *, n_settle: int
         raise ValueError(f"road_inputs: length = {length} cannot hold the {index.size} "
                          "samples driven")
     index = np.concatenate([index, np.full(length - index.size, n_samples)]).astype(np.int32)
-    return _roads(key, seeds, amps, index, n_samples=n_samples)
+    return _roads(key, seeds, amps, index, n_samples)
+
+
+def _roads(key, seeds, amps, index, n_samples: int):
+    """Roads of ``seeds`` as ``(n_seeds, len(index))`` samples: the period h_0 … h_{M−1} and a
+    zero as h_M, taken at ``index`` (ints in 0 … M): a closed period, a lead-in and a period,
+    zero padding, whatever the caller lays out (the layout is data: a lead-in, a padded
+    buffer or a closed period of one length share the programs).
+
+    Three compiled programs, the phases (per N and number of seeds), the half spectrum (per
+    M and N) and the inverse FFT with the layout (per M and length). Measured at 1,985 roads
+    of M = 8,333 (a Monte Carlo chunk), 25 calls each: 62–67 µs a road, every call. Joined,
+    XLA:CPU ran some calls ~1.7× slower: the FFT in one program after the spectrum's fusion
+    took 54 µs a road in some calls and ~100 in others (mean ~75; the FFT alone or the FFT
+    with the layout: 43 / 54 µs, every call); the phases fused into the spectrum hash
+    element by element (~1.6×), and behind a ``lax.cond`` that keeps them apart the spectrum
+    took ~100 every call.
+    """
+    phases = _phases(key, seeds, n_harmonics=amps.shape[0])
+    return _layout(_spectrum(phases, amps, n_samples=n_samples), index, n_samples=n_samples)
+
+
+def _programs_held() -> int:
+    """Compiled road programs this process holds (tests: a repeat call adds none)."""
+    return sum(p._cache_size() for p in (_phases, _spectrum, _layout))
+
+
+@functools.partial(Program, static_argnames=("n_harmonics",))
+def _phases(key, seeds, *, n_harmonics):
+    key = jax.random.PRNGKey(ROAD_STREAM) if key is None else key
+    return road_phases(key, seeds, n_harmonics)
 
 
 @functools.partial(Program, static_argnames=("n_samples",))
-def _roads(key, seeds, amps, index, *, n_samples):
-    """Roads of ``seeds`` as ``(n_seeds, len(index))`` samples: the period h_0 … h_{M−1} and a
-    zero as h_M, taken at ``index`` (ints in 0 … M): a closed period, a lead-in and a period,
-    zero padding, whatever the caller lays out. One program per M, N, number of seeds and
-    length: the layout is data, so a lead-in, a padded buffer or a closed period of the same
-    length share it.
+def _spectrum(phases, amps, *, n_samples):
+    return spectrum(amps, phases, n_samples)
 
-    The phases are drawn inside a conditional that is always taken (``index[0] >= 0``, a
-    value XLA cannot know): a conditional's result is a buffer of its own, so the hashing
-    stays one vectorized loop. Without it XLA fuses the hashing into the padded spectrum's
-    loop, element by element (~1.6× the road's time, one core or two); an optimization
-    barrier does not stop that (XLA:CPU expands barriers before fusion). As two programs
-    they cost a compilation more (~0.1 s).
-    """
-    key = jax.random.PRNGKey(ROAD_STREAM) if key is None else key
-    n_harm = amps.shape[0]
-    phases = lax.cond(index[0] >= 0, lambda: road_phases(key, seeds, n_harm),
-                      lambda: jnp.zeros((seeds.shape[0], n_harm), jnp.float32))
-    h = synthesize(amps, phases, n_samples)
+
+@functools.partial(Program, static_argnames=("n_samples",))
+def _layout(half_spectrum, index, *, n_samples):
     # One gather from the period and a zero column (index M) lays out lead-in, period and
     # padding: 2 kernels where slices, a concatenation and a pad were 4.
+    h = _irfft(half_spectrum, n_samples)
     h = jnp.concatenate([h, jnp.zeros_like(h[..., :1])], axis=-1)
     return jnp.take(h, index, axis=-1, mode="clip")
 

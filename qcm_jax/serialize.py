@@ -35,6 +35,8 @@ def to_jsonable(obj: Any) -> Any:
     if isinstance(obj, Mapping):
         return {_json_key(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
+        if _plain_numbers(obj):
+            return list(obj)
         return [to_jsonable(v) for v in obj]
     if isinstance(obj, os.PathLike):
         return os.fspath(obj)
@@ -50,6 +52,13 @@ def to_jsonable(obj: Any) -> Any:
     if isinstance(obj, (set, frozenset)):
         return [to_jsonable(v) for v in sorted(obj, key=repr)]
     raise TypeError(f"cannot write {type(obj).__name__} value {obj!r} as JSON")
+
+
+def _plain_numbers(items) -> bool:
+    """Every item a finite float or an int (not a bool): JSON as it is. A C-speed test, so a
+    list of 10⁵ design values is not converted one by one."""
+    kinds = set(map(type, items))
+    return kinds <= {float, int} and (float not in kinds or all(map(math.isfinite, items)))
 
 
 def _json_key(key: Any) -> str:
@@ -82,8 +91,10 @@ class Records:
 
     def lines(self) -> list[str]:
         """One JSON object per row."""
-        cells = [[json.dumps(str(name)) + ": " + token for token in _tokens(values)]
-                 for name, values in self.columns.items()]
+        cells = []
+        for name, values in self.columns.items():
+            key = json.dumps(str(name)) + ": "  # once a column, not once a cell
+            cells.append([key + token for token in _tokens(values)])
         return ["{" + ", ".join(row) + "}" for row in zip(*cells)]
 
 
@@ -95,10 +106,11 @@ def _tokens(values: np.ndarray) -> list[str]:
         return [str(v) for v in values.tolist()]
     if np.issubdtype(values.dtype, np.floating):
         finite = np.isfinite(values)
-        tokens = [repr(v) for v in values.astype(np.float64).tolist()]
+        # repr of each double, by json's C encoder (the same text; no float repr holds ", ")
+        tokens = json.dumps(values.astype(np.float64).tolist())[1:-1].split(", ")
         for i in np.flatnonzero(~finite):
             tokens[i] = "null"
-        return tokens
+        return tokens if values.size else []
     if values.dtype.kind in "US":
         text = values.astype(str)
         unique, inverse = np.unique(text, return_inverse=True)
@@ -143,6 +155,8 @@ def _with_records(obj: Any) -> Any:
     if isinstance(obj, Mapping):
         return {_json_key(k): _with_records(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
+        if _plain_numbers(obj):
+            return list(obj)
         return [_with_records(v) for v in obj]
     return to_jsonable(obj)
 

@@ -75,15 +75,15 @@ def test_small_evaluations_share_chunk_shapes():
 
 
 def test_one_to_eight_roads_share_a_program():
-    from qcm_jax.road import _roads, road_samples
+    from qcm_jax.road import _programs_held, road_samples
 
     road = SHORT.road
     eight = np.asarray(road_samples(road, np.arange(8), 30.0, 0.001))
-    before = _roads._cache_size()
+    before = _programs_held()
     for n in (1, 3, 8):
         np.testing.assert_array_equal(np.asarray(road_samples(road, np.arange(n), 30.0, 0.001)),
                                       eight[:n])  # a road never depends on its batch
-    assert _roads._cache_size() == before
+    assert _programs_held() == before
 
 
 def test_describing_roads_and_simulating_them_share_one_road_program():
@@ -91,14 +91,14 @@ def test_describing_roads_and_simulating_them_share_one_road_program():
     # simulation's own road program and buffer (the layout is data), so the pair compiles one,
     # and the descriptors' heights are road_samples' to the bit.
     from qcm_jax import descriptors
-    from qcm_jax.road import _roads, road_samples
+    from qcm_jax.road import _programs_held, road_samples
 
     sc = SHORT._replace(transient="include", speed=27.0)
     k_s, b_s = stiffness_damping(250.0, np.array([1.2, 2.0]), np.array([0.3, 0.5]))
     (described,) = descriptors.road_sets(sc, np.arange(5))
-    before = _roads._cache_size()
+    before = _programs_held()
     simulate(sc, k_s, b_s, np.arange(5))
-    assert _roads._cache_size() == before
+    assert _programs_held() == before
     np.testing.assert_array_equal(
         described.heights, np.asarray(road_samples(sc.road, np.arange(5), sc.speed, sc.dt)))
 

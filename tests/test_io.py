@@ -168,6 +168,21 @@ def test_records_are_the_rows_json_writes(tmp_path):
     assert "\n" not in json_text({"results": Records(columns)}, one_line=True)
 
 
+def test_plain_number_lists_and_empty_tables_convert_as_element_by_element():
+    # The fast paths (lists of plain numbers, float columns through json's encoder) give what
+    # the element-by-element conversion gives: non-finite values as null, bools and NumPy
+    # scalars converted, an empty table empty.
+    from qcm_jax.serialize import to_jsonable
+
+    assert to_jsonable([1.0, 2, -0.0, 5e-324]) == [1.0, 2, -0.0, 5e-324]
+    assert to_jsonable([1.0, float("nan"), 2, float("-inf")]) == [1.0, None, 2, None]
+    assert to_jsonable([True, 1.5]) == [True, 1.5]
+    assert to_jsonable([np.float32(0.1), 2.0]) == [float(np.float32(0.1)), 2.0]
+    assert Records({"x": np.array([], np.float32)}).lines() == []
+    assert Records({"x": np.array([np.nan, 0.1, -np.inf], np.float32)}).lines() == [
+        '{"x": null}', '{"x": ' + repr(float(np.float32(0.1))) + "}", '{"x": null}']
+
+
 def test_write_json_rejects_unknown_type_and_leaves_nothing(tmp_path):
     with pytest.raises(TypeError, match="object"):
         write_json(tmp_path / "m.json", {"x": object()})

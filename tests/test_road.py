@@ -62,10 +62,10 @@ def test_road_layouts_of_one_length_share_a_program():
     # the same length, compiles nothing; a buffer too short for the drive is refused.
     spec = RoadSpec(k=3.0, length=20.0)
     road.road_inputs(spec, [1, 2], 20.0, 2e-3, n_settle=50, length=900)
-    before = road._roads._cache_size()
+    before = road._programs_held()
     for n_settle in (None, 0, 333):
         road.road_inputs(spec, [1, 2], 20.0, 2e-3, n_settle=n_settle, length=900)
-    assert road._roads._cache_size() == before
+    assert road._programs_held() == before
     with pytest.raises(ValueError, match="length = 600"):
         road.road_inputs(spec, [1], 20.0, 2e-3, n_settle=333, length=600)
 
@@ -214,9 +214,9 @@ def test_waviness_is_data_traced_and_compiles_nothing_new():
     central = (rms(2.4 + step) - rms(2.4 - step)) / (2 * step)
     assert float(grad) == pytest.approx(float(central), rel=1e-6)
     road.road_samples(RoadSpec(waviness=2.2), [0], 30.0, 1e-3)
-    before = road._roads._cache_size()
+    before = road._programs_held()
     road.road_samples(RoadSpec(waviness=1.9), [0], 30.0, 1e-3)
-    assert road._roads._cache_size() == before
+    assert road._programs_held() == before
 
 
 def test_bad_waviness_is_named():
