@@ -67,7 +67,8 @@ def _program_run(cache, out, **env):
 
 def test_a_warm_process_runs_kept_programs_without_tracing_them(tmp_path):
     # qcm_jax.programs: the first process traces, compiles and keeps the driver's programs
-    # (coefficients, roads, kernel); the next traces nothing and gets the same bits;
+    # (coefficients, the road's phases, spectrum and layout, kernel); the next traces nothing
+    # and gets the same bits;
     # a damaged entry is compiled again, never an error.
     cache = tmp_path / "xla"
     # JAX's own cache first (QCM_JAX_PROGRAMS=off): a program kept later must be compiled
