@@ -72,7 +72,7 @@ def format_table(columns: dict, names=None, *, max_rows: int = 40,
     lines = ["  ".join(c.rjust(w) for c, w in zip(names, widths))]
     lines += ["  ".join(v.rjust(w) for v, w in zip(r, widths)) for r in body]
     if n > shown:
-        lines.append(f"... {n - shown} more rows ({more})")
+        lines.append(f"... {n - shown} more row{'s' if n - shown > 1 else ''} ({more})")
     return "\n".join(lines)
 
 

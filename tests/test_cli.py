@@ -52,6 +52,18 @@ def test_simulate_out_writes_csv_and_meta(tmp_path, capsys):
     assert run(capsys, "simulate", "--out", str(out), "--force")[0] == 0
 
 
+def test_a_long_table_says_where_its_other_rows_are(tmp_path, capsys):
+    # 41 rows: the terminal shows 40, then says where the rest is.
+    argv = ["simulate", "--fn", "1:2:41", "--xi", "0.2"]
+    code, out, err = run(capsys, *argv)
+    assert code == 0, err
+    assert out.rstrip().splitlines()[-1] == "... 1 more row (write them all with --out DIR or --json)"
+    code, out, err = run(capsys, *argv, "--out", str(tmp_path / "run"))
+    assert code == 0, err
+    assert out.rstrip().splitlines()[-1] == f"... 1 more row (all in {tmp_path / 'run' / 'results.csv'})"
+    assert len(list(csv.DictReader(open(tmp_path / "run" / "results.csv")))) == 41
+
+
 def test_road_csv_is_the_road_simulate_drives(tmp_path, capsys):
     path = tmp_path / "road.csv"
     code, _, err = run(capsys, "road", "--seed", "7", "--speed", "20", "--out", str(path))

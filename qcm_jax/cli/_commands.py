@@ -115,7 +115,9 @@ def _cmd_simulate(args) -> int:
         print(f"# {_scenario_text(settings, scenario)}, method = {method}")
         print(tables.format_table(columns, ["f_ns", "xi", "k_s", "b_s", "seed", "acc_rms",
                                             "fdyn_rms", "travel_rms", "safety_margin",
-                                            "comfort", "safe", "status"]))
+                                            "comfort", "safe", "status"],
+                                  more=(f"all in {Path(args.out) / 'results.csv'}" if args.out
+                                        else "write them all with --out DIR or --json")))
         bad = int((columns["status"] != "ok").sum())
         if bad:
             print(f"# {bad} of {total} simulations failed (non-finite values)")
