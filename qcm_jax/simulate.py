@@ -69,7 +69,8 @@ from qcm_jax.types import (
     Vehicle,
     is_traced,
 )
-from qcm_jax.vehicle import mode_frequencies_hz, state_space, validate_design, validate_vehicle
+from qcm_jax.vehicle import (as_numbers, mode_frequencies_hz, state_space, validate_design,
+                             validate_vehicle)
 
 __all__ = [
     "Scenario",
@@ -160,8 +161,24 @@ def check_dtype(dtype) -> np.dtype:
     return dt
 
 
+def check_numbers(scenario: Scenario) -> None:
+    """Raise ``ValueError`` naming the field where a number of ``scenario`` is not a real
+    number (a string, None where a number belongs, a complex): before any arithmetic, so
+    that the message is ours and not that of whichever operation met it first."""
+    for name in Vehicle._fields:
+        value = getattr(scenario.vehicle, name)
+        if value is not None or name != "static_force":
+            as_numbers(name, value)
+    road = scenario.road
+    for name in ("k", "length", "n_max", "n0", "waviness"):
+        as_numbers("road_k" if name == "k" else name, getattr(road, name))
+    for name in ("speed", "dt", "settle_time"):
+        as_numbers(name, getattr(scenario, name))
+
+
 def validate_scenario(scenario: Scenario, k_s=None) -> None:
     """Raise ``ValueError`` naming the parameter for anything that cannot be simulated."""
+    check_numbers(scenario)
     validate_vehicle(scenario.vehicle)
     road_lib.validate_road(scenario.road, scenario.speed, scenario.dt)
     if scenario.road.profile is not None:  # a measured road: one wheel hop at least
@@ -782,6 +799,9 @@ def simulate(
     if is_traced(scenario, k_s, b_s):
         return _simulate_traced(scenario, k_s, b_s, seeds, method=method, dtype=dtype,
                                 kernel=kernel, unroll=unroll)
+    if validate:
+        check_numbers(scenario)
+        k_s, b_s = as_numbers("k_s", k_s), as_numbers("b_s", b_s)
     k_s = np.atleast_1d(np.asarray(k_s, dtype=np.float64))
     b_s = np.atleast_1d(np.asarray(b_s, dtype=np.float64))
     seeds = np.atleast_1d(np.asarray(seeds))
@@ -828,7 +848,17 @@ def kernel_name(method: str = "time", kernel: str | None = None) -> str:
 
 
 def _simulate_traced(scenario, k_s, b_s, seeds, *, method, dtype, kernel, unroll) -> Metrics:
-    """:func:`simulate` under a JAX transformation: one pure computation, no host arrays."""
+    """:func:`simulate` under a JAX transformation: one compiled computation, no host arrays.
+
+    Whatever the transformation (``jax.grad``, ``jax.vmap``, ``jax.jvp``, with or without the
+    caller's ``jax.jit``), the simulation is one ``jax.jit`` program whose data are the
+    vehicle, the designs and whichever road settings are traced: a transformation outside a
+    jit would otherwise run it operation by operation (~350 small compilations, ~18 s, for
+    the first ``jax.grad`` of a mass, then ~3 s a call), where the program compiles once
+    (~4 s) and a new value of any of them runs in milliseconds. The rest of the scenario
+    (speed, dt, hold, the road's length, the untraced road settings) is static: the same
+    arithmetic as an ordinary call, so the same numbers.
+    """
     for name in ("speed", "dt", "settle_time"):
         if is_traced(getattr(scenario, name)):
             raise ValueError(f"{name}: fixes the number of samples, so it cannot be traced "
@@ -836,9 +866,46 @@ def _simulate_traced(scenario, k_s, b_s, seeds, *, method, dtype, kernel, unroll
     if is_traced(scenario.road.length, scenario.road.n_max):
         raise ValueError("road length, n_max: fix the number of samples and harmonics, so "
                          "they cannot be traced")
-    seeds = np.atleast_1d(np.asarray(seeds))
+    seeds = tuple(int(s) for s in np.atleast_1d(np.asarray(seeds)).reshape(-1))
     k_s = jnp.atleast_1d(jnp.asarray(k_s, dtype))
     b_s = jnp.atleast_1d(jnp.asarray(b_s, dtype))
+    leaves, rest = jax.tree_util.tree_flatten(scenario._replace(vehicle=None))
+    traced = tuple(isinstance(x, jax.core.Tracer) for x in leaves)
+    static = tuple(None if t else _Static.of(x) for x, t in zip(leaves, traced))
+    return _traced_program(scenario.vehicle, [x for x, t in zip(leaves, traced) if t], k_s, b_s,
+                           rest=rest, static=static, seeds=seeds, method=method, dtype=dtype,
+                           kernel=kernel, unroll=unroll)
+
+
+class _Static:
+    """A concrete array among a traced scenario's static settings, hashed by its numbers."""
+
+    def __init__(self, x):
+        self.value = np.asarray(x)
+        self._key = (self.value.dtype.str, self.value.shape, self.value.tobytes())
+
+    @classmethod
+    def of(cls, x):
+        return cls(x) if isinstance(x, (jax.Array, np.ndarray)) else x
+
+    def __hash__(self):
+        return hash(self._key)
+
+    def __eq__(self, other):
+        return isinstance(other, _Static) and self._key == other._key
+
+
+@partial(jax.jit, static_argnames=("rest", "static", "seeds", "method", "dtype", "kernel",
+                                   "unroll"))
+def _traced_program(vehicle, traced, k_s, b_s, *, rest, static, seeds, method, dtype, kernel,
+                    unroll) -> Metrics:
+    """:func:`_simulate_traced`'s program: the scenario put back together from the vehicle,
+    the traced road settings and the static rest, then simulated."""
+    values = iter(traced)
+    leaves = [next(values) if x is None else x.value if isinstance(x, _Static) else x
+              for x in static]
+    scenario = jax.tree_util.tree_unflatten(rest, leaves)._replace(vehicle=vehicle)
+    seeds = np.asarray(seeds)
     n_designs = k_s.shape[0]
     if method == "spectral":
         from qcm_jax.spectral import harmonic_frequencies_hz, spectral_rms

@@ -217,8 +217,23 @@ def mode_frequencies_hz(vehicle: Vehicle, suspension_stiffness) -> np.ndarray:
     return np.sqrt(np.maximum(w2, 0.0)) / (2 * math.pi)
 
 
+def as_numbers(name: str, value) -> np.ndarray:
+    """``value`` (a real number or an array of them) as float64, else a ``ValueError`` naming
+    ``name``: a string, None or a complex number is refused here, not by numpy's message
+    (numpy would even read ``"250"`` as 250 and let the string fail later)."""
+    try:
+        arr = np.asarray(value)
+        if arr.dtype.kind in "iuf":
+            return arr.astype(np.float64)
+    except (TypeError, ValueError):
+        pass
+    shown = repr(value)
+    shown = shown if len(shown) <= 60 else shown[:56] + " ..."
+    raise ValueError(f"{name} = {shown}: expected a real number or an array of them")
+
+
 def _check_positive(name: str, value) -> None:
-    arr = np.asarray(value, dtype=np.float64)
+    arr = as_numbers(name, value)
     if arr.size == 0:
         raise ValueError(f"{name}: no values given; expected at least one positive number")
     bad = ~np.isfinite(arr) | (arr <= 0)
@@ -232,7 +247,7 @@ def validate_vehicle(vehicle: Vehicle) -> None:
     _check_positive("unsprung_mass", vehicle.unsprung_mass)
     _check_positive("tyre_stiffness", vehicle.tyre_stiffness)
     _check_positive("g", vehicle.g)
-    c_p = np.asarray(vehicle.tyre_damping, dtype=np.float64)
+    c_p = as_numbers("tyre_damping", vehicle.tyre_damping)
     bad = ~np.isfinite(c_p) | (c_p < 0)
     if bad.any():
         raise ValueError(f"tyre_damping = {c_p[bad].flat[0]:g} N·s/m: must be a finite number ≥ 0 "
@@ -243,8 +258,8 @@ def validate_vehicle(vehicle: Vehicle) -> None:
 
 def validate_design(suspension_stiffness, suspension_damping) -> None:
     """Designs: k_s ≥ 0 (0 = no suspension, allowed for sweeps), b_s > 0 wherever k_s > 0."""
-    k_s = np.asarray(suspension_stiffness, dtype=np.float64)
-    b_s = np.asarray(suspension_damping, dtype=np.float64)
+    k_s = as_numbers("k_s", suspension_stiffness)
+    b_s = as_numbers("b_s", suspension_damping)
     if k_s.size == 0:
         raise ValueError("designs: no designs given; expected at least one")
     for name, arr in (("k_s", k_s), ("b_s", b_s)):

@@ -285,6 +285,16 @@ def test_trajectories_match_rms():
         ({"transient": "discard", "settle_time": -1.0}, [1000.0], [100.0], [0], "settle_time"),
         ({"vehicle": PAPER_VEHICLE._replace(sprung_mass=0.0)}, [1000.0], [100.0], [0],
          "sprung_mass"),
+        # Not numbers at all: the field named, not numpy's "could not convert string to float"
+        # (and a string of digits refused rather than read as a number).
+        ({"vehicle": PAPER_VEHICLE._replace(sprung_mass="heavy")}, [1000.0], [100.0], [0],
+         "sprung_mass = 'heavy': expected a real number"),
+        ({"vehicle": PAPER_VEHICLE._replace(tyre_stiffness="200000")}, [1000.0], [100.0], [0],
+         "tyre_stiffness = '200000'"),
+        ({"speed": "fast"}, [1000.0], [100.0], [0], "speed = 'fast'"),
+        ({"road": PAPER.road._replace(k=1j)}, [1000.0], [100.0], [0], "road_k = 1j"),
+        ({}, ["a"], [100.0], [0], "k_s = \\['a'\\]"),
+        ({}, [1000.0], None, [0], "b_s = None"),
     ],
 )
 def test_bad_inputs(change, k_s, b_s, seeds, match):

@@ -13,6 +13,8 @@ import pytest
 import qcm_jax as q
 from qcm_jax.types import Vehicle
 
+from _compiles import counting_compilations
+
 SC = q.Scenario(road=q.RoadSpec(length=8.0))
 K_S, B_S = q.stiffness_damping(250.0, np.array([1.2, 2.0]), np.array([0.25, 0.4]))
 SEEDS = [0, 1]
@@ -144,6 +146,36 @@ def test_inside_jit_the_numbers_are_simulates_bit_for_bit():
         sprung_mass=m)), k, B_S, SEEDS))(jnp.asarray(K_S, jnp.float32), 220.0)
     for name, a, b in zip(one._fields, got, one):
         np.testing.assert_array_equal(np.asarray(a), b, err_msg=name)
+
+
+def test_a_transformation_without_jit_compiles_once_and_new_values_compile_nothing():
+    # jax.grad / jax.vmap called directly (no jit of the caller's): simulate runs as one
+    # compiled program, not operation by operation (~350 compilations and ~18 s for the
+    # first grad of a mass, ~3 s each after, when it did), so new values of a mass, the tyre
+    # or the road's K reuse it.
+    def loss(m, kp, k):
+        sc = SC._replace(vehicle=SC.vehicle._replace(sprung_mass=m, tyre_stiffness=kp),
+                         road=SC.road._replace(k=k))
+        return jnp.sum(q.simulate(sc, K_S, B_S, SEEDS).acc_rms)
+
+    grad = jax.grad(loss, argnums=(0, 1, 2))
+    first = grad(250.0, 2e5, 2.0)
+    with counting_compilations() as compiles:
+        again = grad(260.0, 2.1e5, 2.5)
+    assert compiles == []
+    batched = jax.vmap(loss)(jnp.array([260.0, 250.0]), jnp.array([2.1e5, 2e5]),
+                             jnp.array([2.5, 2.0]))
+    with counting_compilations() as compiles:
+        jax.vmap(loss)(jnp.array([230.0, 240.0]), jnp.array([1.9e5, 2e5]),
+                       jnp.array([2.0, 3.0]))
+    assert compiles == []
+    # The caller's jit makes one program of the loss and its derivative; without it the
+    # forward and backward passes are programs of their own, fused apart: equal to rounding.
+    jitted = jax.jit(grad)(250.0, 2e5, 2.0)
+    np.testing.assert_allclose(np.asarray(first), np.asarray(jitted), rtol=1e-6)
+    assert not np.allclose(np.asarray(first), np.asarray(again))
+    np.testing.assert_allclose(np.asarray(batched), [float(loss(260.0, 2.1e5, 2.5)),
+                                                     float(loss(250.0, 2e5, 2.0))], rtol=1e-6)
 
 
 def test_shape_fixing_parameters_cannot_be_traced():
