@@ -15,7 +15,10 @@ persistent-cache hits are counted apart):
 
 Commands: ``simulate`` (a small grid), ``sweep`` (100,000 designs × 1 road, no figures),
 ``optimize`` (the default NSGA-II run) and ``reproduce`` (the paper end to end); and the Monte
-Carlo pair: 1 design × 100,000 roads beside 100,000 designs × 1 road, with peak RSS. The
+Carlo pair: 1 design × 100,000 roads beside 100,000 designs × 1 road, with peak RSS; and
+``grad``, the README's Python example of JAX transformations through ``simulate`` (the first
+``jax.grad`` of a mass, the next with another mass, ``jax.vmap`` over 5 masses, twice), each
+step's wall time and compilations in one fresh process, cold and warm. The
 sweep's throughput is compared with ``scipy.signal.lsim`` timed in the same run on the same
 samples (one simulation at a time, as the paper's MATLAB ``lsim``, in a process of its own with
 one BLAS thread: see ``_ONE_THREAD``).
@@ -153,6 +156,75 @@ def run_command(name: str, argv: list, work: Path, *, hot: bool, timeout: float,
     return row
 
 
+_GRAD_PROBE = """
+import time as _time
+_t0 = _time.perf_counter()
+from jax import monitoring as _mon
+_compiles = []
+def _listen(name, secs, **kw):
+    if name == "/jax/core/compile/backend_compile_duration":
+        _compiles.append(secs)
+_mon.register_event_duration_secs_listener(_listen)
+import jax
+import jax.numpy as jnp
+import qcm_jax as q
+from qcm_jax import compilation_cache
+compilation_cache.enable()  # as a script does (QCM_JAX_CACHE_DIR=off: none)
+_t1 = _time.perf_counter()
+def comfort(m_s):
+    sc = q.Scenario(vehicle=q.Vehicle(sprung_mass=m_s), road=q.RoadSpec(length={length!r}))
+    return q.simulate(sc, [9870.0], [628.0], seeds=range(8)).acc_rms.mean()
+_steps = {{}}
+def _timed(label, f):
+    n, t = len(_compiles), _time.perf_counter()
+    jax.block_until_ready(f())
+    _steps[label] = {{"s": _time.perf_counter() - t, "compiles": len(_compiles) - n,
+                      "compile_s": sum(_compiles[n:])}}
+_timed("grad_first", lambda: jax.grad(comfort)(250.0))
+_timed("grad_new_mass", lambda: jax.grad(comfort)(260.0))
+_timed("vmap_first", lambda: jax.vmap(comfort)(jnp.linspace(200.0, 400.0, 5)))
+_timed("vmap_new_masses", lambda: jax.vmap(comfort)(jnp.linspace(210.0, 410.0, 5)))
+_report(import_s=_t1 - _t0, steps=_steps)
+"""
+
+
+def run_transformations(work: Path, *, quick: bool, timeout: float, trees: dict,
+                        warm_repeats: int = 1) -> dict:
+    """The ``grad`` case (module docstring): cold (no cache) and warm (a filled cache) fresh
+    processes per tree, interleaved; the warm process with the shortest total is kept."""
+    code = _GRAD_PROBE.format(length=8.0 if quick else 250.0)
+    rows = {}
+    for label, tree in trees.items():
+        cache = work / f"xla-grad-{label}"
+        cold_env = {**C.no_cache_env(), **tree_env(tree), "QCM_JAX_CACHE_DIR": "off"}
+        warm_env = {**C.no_cache_env(), **tree_env(tree), "QCM_JAX_CACHE_DIR": str(cache)}
+        rows[label] = {"cold": C.run_probe(code, env=cold_env, timeout=timeout),
+                       "_warm_env": warm_env}
+        C.run_probe(code, env=warm_env, timeout=timeout)  # fills the cache
+    for _ in range(max(1, int(warm_repeats))):
+        for label in trees:
+            w = C.run_probe(code, env=rows[label]["_warm_env"], timeout=timeout)
+            rows[label].setdefault("warm_runs", []).append(w)
+            if "warm" not in rows[label] or w["wall_s"] < rows[label]["warm"]["wall_s"]:
+                rows[label]["warm"] = w
+    for label, row in rows.items():
+        del row["_warm_env"]
+        for kind in ("cold", "warm"):
+            steps = "   ".join(f"{k} {v['s']:.2f} s ({v['compiles']} compiled)"
+                               for k, v in row[kind]["steps"].items())
+            print(f"  grad ({label}, {kind}): {steps}", flush=True)
+    row = rows["this"]
+    if "baseline" in rows:
+        row["baseline"] = rows["baseline"]
+        row["over_baseline"] = {
+            kind: {k: v["s"] / rows["baseline"][kind]["steps"][k]["s"]
+                   for k, v in row[kind]["steps"].items()} for kind in ("cold", "warm")}
+        print("  grad this / baseline: " + "; ".join(
+            f"{kind} " + ", ".join(f"{k} {r:.3f}x" for k, r in ratios.items())
+            for kind, ratios in row["over_baseline"].items()), flush=True)
+    return row
+
+
 _LSIM_PROBE = """
 import time
 import jax.numpy as jnp
@@ -224,6 +296,12 @@ def main(argv=None) -> dict:
             result["commands"][name] = run_command(name, argv_, work, hot=hot,
                                                    timeout=args.timeout, trees=trees,
                                                    warm_repeats=args.warm_repeats)
+        if not args.only or any("grad".startswith(o) for o in args.only):
+            work = Path(tmp) / "grad"
+            work.mkdir()
+            result["commands"]["grad"] = run_transformations(
+                work, quick=args.quick, timeout=args.timeout, trees=trees,
+                warm_repeats=args.warm_repeats)
     timed = lsim_per_simulation(3 if args.quick else 5, 1 if args.quick else 3)
     lsim = timed["min_s"]
     result["lsim_s_per_simulation"] = lsim
