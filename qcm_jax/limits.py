@@ -153,8 +153,9 @@ def check_road(road, speed: float, dt: float, *, settle_time: float = 0.0,
                 hint="use a shorter settle_time or a larger dt")
     check_count("time steps per simulation (road samples + lead-in)", samples + 1 + settle,
                 hint=hint)
-    check_memory(f"{n_roads} road(s) of {_n(samples)} samples",
-                 n_roads * (samples + 1) * ROAD_BYTES_PER_SAMPLE, hint=hint)
+    check_memory(f"{n_roads:,} road(s) of {_n(samples)} samples",
+                 n_roads * (samples + 1) * ROAD_BYTES_PER_SAMPLE,
+                 hint=hint if n_roads <= ROADS_AT_ONCE else f"use fewer road seeds, or {hint[4:]}")
 
 
 def _settle_time(scenario) -> float:

@@ -869,6 +869,9 @@ def _simulate_traced(scenario, k_s, b_s, seeds, *, method, dtype, kernel, unroll
     seeds = tuple(int(s) for s in np.atleast_1d(np.asarray(seeds)).reshape(-1))
     k_s = jnp.atleast_1d(jnp.asarray(k_s, dtype))
     b_s = jnp.atleast_1d(jnp.asarray(b_s, dtype))
+    # The traced program holds every seed's road at once (no chunks under a transformation).
+    limits.check_simulation(scenario, len(seeds), int(k_s.shape[0]), roads_at_once=len(seeds),
+                            method=method)
     leaves, rest = jax.tree_util.tree_flatten(scenario._replace(vehicle=None))
     traced = tuple(isinstance(x, jax.core.Tracer) for x in leaves)
     static = tuple(None if t else _Static.of(x) for x, t in zip(leaves, traced))

@@ -178,6 +178,14 @@ def test_a_transformation_without_jit_compiles_once_and_new_values_compile_nothi
                                                      float(loss(250.0, 2e5, 2.0))], rtol=1e-6)
 
 
+def test_a_transformation_too_big_for_memory_is_refused_before_it_starts():
+    # Under a transformation every road is held at once: 10⁶ roads of the paper's 8,334
+    # samples would be ~33 GB. Refused by size, naming what, before anything is allocated.
+    with pytest.raises(ValueError, match="road"):
+        jax.grad(lambda m: q.simulate(q.Scenario(vehicle=q.Vehicle(sprung_mass=m)), [9870.0],
+                                      [628.0], seeds=range(10**6)).acc_rms.mean())(250.0)
+
+
 def test_shape_fixing_parameters_cannot_be_traced():
     with pytest.raises(ValueError, match="speed"):
         jax.grad(lambda v: _loss(SC._replace(speed=v)))(30.0)
