@@ -51,6 +51,12 @@ SWEEP_POINT_BYTES = 30 * 8  # per grid point: the summary columns and their stat
 RESPONSE_BYTES = 1200 * 8 * 8  # per design: |H| on 1,200 frequencies, complex and its plot line
 TRAJECTORY_BYTES = 12 * 8  # per time step: t, h and the outputs, and their plot line
 HARMONIC_BYTES = 6 * 8  # per road harmonic (spectral method): frequency, amplitude, |H|² terms
+# Per simulation and time step, float32, when simulate is differentiated (the lax.scan kernel's
+# derivative): reverse mode keeps the steps' values for the backward pass (89 B measured:
+# jax.grad over 4,096 and 16,384 designs on the paper's road, VmHWM 3.6 and 12.7 GB), forward
+# mode carries tangents beside them (12 B measured). Doubled in float64.
+GRAD_BYTES_PER_STEP = 96
+JVP_BYTES_PER_STEP = 16
 
 
 def _cgroup_limit() -> int | None:
@@ -187,6 +193,18 @@ def check_simulation(scenario, n_seeds: int, n_designs: int,
     check_count(f"simulations (seeds × designs = {n_seeds:,} × {n_designs:,})", n_sim,
                 hint=hint)
     check_memory(f"results of {_n(n_sim)} simulations", n_sim * RESULT_BYTES, hint=hint)
+
+
+def check_derivative(n_simulations: int, n_steps: int, *, reverse: bool,
+                     itemsize: int = 4) -> None:
+    """Differentiating ``n_simulations`` of ``n_steps`` each at once fits in memory
+    (:data:`GRAD_BYTES_PER_STEP` / :data:`JVP_BYTES_PER_STEP` per simulation and step)."""
+    per_step = (GRAD_BYTES_PER_STEP if reverse else JVP_BYTES_PER_STEP) * itemsize / 4
+    kind = "reverse-mode (jax.grad)" if reverse else "forward-mode (jax.jvp)"
+    check_memory(f"the {kind} derivative of {n_simulations:,} simulations of {n_steps:,} steps",
+                 float(n_simulations) * float(n_steps) * per_step,
+                 hint="differentiate fewer designs or seeds at a time (a Python loop over "
+                      "slices of them), or a shorter road")
 
 
 def check_simulation_table(n_rows: int) -> None:

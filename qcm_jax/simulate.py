@@ -869,9 +869,14 @@ def _simulate_traced(scenario, k_s, b_s, seeds, *, method, dtype, kernel, unroll
     seeds = tuple(int(s) for s in np.atleast_1d(np.asarray(seeds)).reshape(-1))
     k_s = jnp.atleast_1d(jnp.asarray(k_s, dtype))
     b_s = jnp.atleast_1d(jnp.asarray(b_s, dtype))
-    # The traced program holds every seed's road at once (no chunks under a transformation).
+    # The traced program holds every seed's road at once (no chunks under a transformation),
+    # and a derivative holds values or tangents for every simulation and step.
     limits.check_simulation(scenario, len(seeds), int(k_s.shape[0]), roads_at_once=len(seeds),
                             method=method)
+    modes = {type(x).__name__ for x in jax.tree_util.tree_leaves((scenario, k_s, b_s))}
+    if method == "time" and modes & {"LinearizeTracer", "JVPTracer"}:
+        limits.check_derivative(len(seeds) * int(k_s.shape[0]), n_inputs(scenario),
+                                reverse="LinearizeTracer" in modes, itemsize=dtype.itemsize)
     leaves, rest = jax.tree_util.tree_flatten(scenario._replace(vehicle=None))
     traced = tuple(isinstance(x, jax.core.Tracer) for x in leaves)
     static = tuple(None if t else _Static.of(x) for x, t in zip(leaves, traced))

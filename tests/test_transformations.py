@@ -186,6 +186,20 @@ def test_a_transformation_too_big_for_memory_is_refused_before_it_starts():
                                       [628.0], seeds=range(10**6)).acc_rms.mean())(250.0)
 
 
+def test_a_derivative_too_big_for_memory_is_refused_before_it_starts():
+    # Reverse mode keeps every step of every simulation (~90 B each): 10⁶ designs on the
+    # paper's road would be ~800 GB. Refused naming it; so is forward mode, ~16 B a step.
+    k_s = jnp.full(10**6, 9870.0)
+
+    def loss(k):
+        return q.simulate(q.Scenario(), k, jnp.full(10**6, 628.0)).acc_rms.sum()
+
+    with pytest.raises(ValueError, match="reverse-mode .* 1,000,000 simulations of 8,334 steps"):
+        jax.grad(loss)(k_s)
+    with pytest.raises(ValueError, match="forward-mode"):
+        jax.jvp(loss, (k_s,), (k_s,))
+
+
 def test_shape_fixing_parameters_cannot_be_traced():
     with pytest.raises(ValueError, match="speed"):
         jax.grad(lambda v: _loss(SC._replace(speed=v)))(30.0)
