@@ -17,8 +17,9 @@ Commands: ``simulate`` (a small grid), ``sweep`` (100,000 designs × 1 road, no 
 ``optimize`` (the default NSGA-II run) and ``reproduce`` (the paper end to end); and the Monte
 Carlo pair: 1 design × 100,000 roads beside 100,000 designs × 1 road, with peak RSS; and
 ``grad``, the README's Python example of JAX transformations through ``simulate`` (the first
-``jax.grad`` of a mass, the next with another mass, ``jax.vmap`` over 5 masses, twice), each
-step's wall time and compilations in one fresh process, cold and warm. The
+``jax.grad`` of a mass, the next with another mass, ``jax.vmap`` over 5 masses, twice) and
+``jax.jit(jax.grad)`` over 4,096 designs on the paper's road (twice; its peak RSS is the
+process's), each step's wall time and compilations in one fresh process, cold and warm. The
 sweep's throughput is compared with ``scipy.signal.lsim`` timed in the same run on the same
 samples (one simulation at a time, as the paper's MATLAB ``lsim``, in a process of its own with
 one BLAS thread: see ``_ONE_THREAD``).
@@ -184,7 +185,12 @@ _timed("grad_first", lambda: jax.grad(comfort)(250.0))
 _timed("grad_new_mass", lambda: jax.grad(comfort)(260.0))
 _timed("vmap_first", lambda: jax.vmap(comfort)(jnp.linspace(200.0, 400.0, 5)))
 _timed("vmap_new_masses", lambda: jax.vmap(comfort)(jnp.linspace(210.0, 410.0, 5)))
-_report(import_s=_t1 - _t0, steps=_steps)
+_n = {designs!r}
+_k, _b = jnp.linspace(8000.0, 20000.0, _n), jnp.full(_n, 628.0)
+_grad = jax.jit(jax.grad(lambda k: q.simulate(q.Scenario(), k, _b).acc_rms.sum()))
+_timed("grad_designs_first", lambda: _grad(_k))
+_timed("grad_designs_again", lambda: _grad(_k + 1.0))
+_report(import_s=_t1 - _t0, steps=_steps, grad_designs=_n)
 """
 
 
@@ -192,7 +198,7 @@ def run_transformations(work: Path, *, quick: bool, timeout: float, trees: dict,
                         warm_repeats: int = 1) -> dict:
     """The ``grad`` case (module docstring): cold (no cache) and warm (a filled cache) fresh
     processes per tree, interleaved; the warm process with the shortest total is kept."""
-    code = _GRAD_PROBE.format(length=8.0 if quick else 250.0)
+    code = _GRAD_PROBE.format(length=8.0 if quick else 250.0, designs=64 if quick else 4096)
     rows = {}
     for label, tree in trees.items():
         cache = work / f"xla-grad-{label}"
@@ -212,7 +218,8 @@ def run_transformations(work: Path, *, quick: bool, timeout: float, trees: dict,
         for kind in ("cold", "warm"):
             steps = "   ".join(f"{k} {v['s']:.2f} s ({v['compiles']} compiled)"
                                for k, v in row[kind]["steps"].items())
-            print(f"  grad ({label}, {kind}): {steps}", flush=True)
+            print(f"  grad ({label}, {kind}): {steps}   peak RSS "
+                  f"{row[kind]['vm_hwm_kib'] / 1024:.0f} MiB", flush=True)
     row = rows["this"]
     if "baseline" in rows:
         row["baseline"] = rows["baseline"]

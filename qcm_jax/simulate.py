@@ -107,6 +107,8 @@ MAX_ROAD_SAMPLES = 1 << 24
 MIN_LANES = 256
 # Fewest road rows a chunk holds: one-road and eight-road evaluations share a shape.
 MIN_ROWS = 8
+# Steps per checkpointed block of the derivative's scan (:func:`_scan_statistics`).
+GRAD_BLOCK = 128
 # Designs whose coefficients (K ≈ 40 numbers each) are computed once for all chunks of a run.
 MAX_SHARED_DESIGNS = 1 << 18
 # Per-executable XLA options of the driver's programs: none. The 512-bit-vector option of the
@@ -573,7 +575,7 @@ def simulate_lanes(scenario: Scenario, k_s, b_s, roads, *, n_settle: int = 0,
 
 
 def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unroll: int = 1,
-                     damper_mask: int = 0):
+                     damper_mask: int = 0, block: int = 0):
     """(Σy² per output, max|F_dyn|, lift-off count, max|travel|), each ``(n_lanes,)``, by
     lax.scan.
 
@@ -583,6 +585,12 @@ def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unrol
     the damper's terms (C's entries in ``damper_mask`` and F_dyn's u_{k+1} − u_{k−1} term, exact
     zeros for undamped lanes); without, the undamped recurrence alone (no lookahead sample and
     no extra carry: the paper's case runs as fast as before the damper existed).
+
+    ``block > 0``: the steps run as blocks of ``block`` steps, each block under
+    ``jax.checkpoint`` (the derivative's scan: reverse mode then keeps the carry once a block
+    and recomputes a block's steps in the backward pass, where it kept every step's values:
+    ~90 B per simulation and step). The same steps in the same order: the same values. The
+    steps past the end of the last block are not measured (t ≥ n_valid).
     """
     dtype = roads.dtype
     n_settle, n_valid = sizes[0], sizes[1]
@@ -594,6 +602,16 @@ def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unrol
     n = len(coef.a)
     bare = coef._replace(c=[[None if damper_mask >> (m * n + j) & 1 else c
                              for j, c in enumerate(row)] for m, row in enumerate(coef.c)])
+
+    def run(step, init):  # the carry after every step
+        if not block:
+            return lax.scan(step, init, (u_t, steps), unroll=unroll)[0]
+        n_blocks = -(-u_t.shape[0] // block)
+        pad = n_blocks * block - u_t.shape[0]
+        inputs = (jnp.pad(u_t, ((0, pad), (0, 0))), jnp.arange(n_blocks * block, dtype=jnp.int32))
+        inputs = tuple(x.reshape((n_blocks, block) + x.shape[1:]) for x in inputs)
+        one_block = jax.checkpoint(lambda carry, xs: lax.scan(step, carry, xs, unroll=unroll)[0])
+        return lax.scan(lambda carry, xs: (one_block(carry, xs), None), init, inputs)[0]
 
     def measure(carry, on, acc, fdyn, travel):
         sums, fmax, lift, tmax = carry
@@ -613,8 +631,7 @@ def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unrol
             return (_advance(coef, xi, u), u, stats), None
 
         init = (xi0, u_t[0], ((zeros, zeros, zeros), zeros, zeros, zeros))
-        (_, _, stats), _ = lax.scan(step, init, (u_t, steps), unroll=unroll)
-        return stats
+        return run(step, init)[2]
 
     def undamped():
         def step(carry, inp):
@@ -625,8 +642,7 @@ def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unrol
             return (_advance(coef, xi, u), stats), None
 
         init = (xi0, ((zeros, zeros, zeros), zeros, zeros, zeros))
-        (_, stats), _ = lax.scan(step, init, (u_t, steps), unroll=unroll)
-        return stats
+        return run(step, init)[1]
 
     if not damper_mask:
         return damped()
@@ -683,7 +699,7 @@ def _native_packed_jvp(static, primals, tangents):
     def scan(pack, roads):
         coef, f_static = _unpack(pack, n, m, mask)
         sums, fmax, lift, tmax = _scan_statistics(coef, f_static, roads, road_of, sizes,
-                                                  damper_mask=damper_mask)
+                                                  damper_mask=damper_mask, block=GRAD_BLOCK)
         return jnp.stack([*sums, fmax, lift, tmax])
 
     return jax.jvp(scan, (pack, roads), tangents[:2])

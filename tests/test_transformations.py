@@ -187,8 +187,8 @@ def test_a_transformation_too_big_for_memory_is_refused_before_it_starts():
 
 
 def test_a_derivative_too_big_for_memory_is_refused_before_it_starts():
-    # Reverse mode keeps every step of every simulation (~90 B each): 10⁶ designs on the
-    # paper's road would be ~800 GB. Refused naming it; so is forward mode, ~16 B a step.
+    # A derivative holds ~14-20 B per simulation and step: 10⁶ designs on the paper's road
+    # would be ~170 GB in reverse mode. Refused naming it; so is forward mode.
     k_s = jnp.full(10**6, 9870.0)
 
     def loss(k):
