@@ -589,28 +589,50 @@ def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unrol
     ``block > 0``: the steps run as blocks of ``block`` steps, each block under
     ``jax.checkpoint`` (the derivative's scan: reverse mode then keeps the carry once a block
     and recomputes a block's steps in the backward pass, where it kept every step's values:
-    ~90 B per simulation and step). The same steps in the same order: the same values. The
-    steps past the end of the last block are not measured (t ≥ n_valid).
+    ~90 B per simulation and step), and the lanes read each step's road samples as it runs
+    (no ``(T, n_lanes)`` copy of their roads). The same steps in the same order: the same
+    values. The steps past the end of the last block are not measured (t ≥ n_valid).
     """
     dtype = roads.dtype
     n_settle, n_valid = sizes[0], sizes[1]
-    u_t = jnp.take(roads, road_of, axis=0).T  # (T, n_lanes): each lane's own sequence
-    xi0 = [-b * u_t[0] for b in coef.b1]
+    n_t = roads.shape[1]
+    if block:  # a step's samples gathered as it runs: nothing of (T, n_lanes) is held
+        u0 = jnp.take(roads[:, 0], road_of)
+    else:
+        u_t = jnp.take(roads, road_of, axis=0).T  # (T, n_lanes): each lane's own sequence
+        u0 = u_t[0]
+    xi0 = [-b * u0 for b in coef.b1]
     threshold = -f_static
     zeros = jnp.zeros(road_of.shape, dtype)
-    steps = jnp.arange(u_t.shape[0], dtype=jnp.int32)
     n = len(coef.a)
     bare = coef._replace(c=[[None if damper_mask >> (m * n + j) & 1 else c
                              for j, c in enumerate(row)] for m, row in enumerate(coef.c)])
 
-    def run(step, init):  # the carry after every step
+    def run(step, init, lookahead: bool):
+        """The carry after every step of ``step(carry, (u_t, t, u_{t+1} or None))``, where
+        u_{t+1} is the sample after (the last one again at the end; ``lookahead`` only)."""
         if not block:
-            return lax.scan(step, init, (u_t, steps), unroll=unroll)[0]
-        n_blocks = -(-u_t.shape[0] // block)
-        pad = n_blocks * block - u_t.shape[0]
-        inputs = (jnp.pad(u_t, ((0, pad), (0, 0))), jnp.arange(n_blocks * block, dtype=jnp.int32))
+            def one(carry, inp):
+                u, t = inp
+                after = (lax.dynamic_index_in_dim(u_t, jnp.minimum(t + 1, n_t - 1),
+                                                  keepdims=False) if lookahead else None)
+                return step(carry, (u, t, after))
+
+            steps = jnp.arange(n_t, dtype=jnp.int32)
+            return lax.scan(one, init, (u_t, steps), unroll=unroll)[0]
+
+        def one(carry, inp):  # a step's road columns, (n_roads,) each, read by the lanes
+            col, col_after, t = inp
+            after = jnp.take(col_after, road_of) if lookahead else None
+            return step(carry, (jnp.take(col, road_of), t, after))
+
+        n_blocks = -(-n_t // block)
+        pad = ((0, n_blocks * block - n_t), (0, 0))
+        cols = roads.T  # (T, n_roads): the scan's inputs, so a derivative of the roads is one too
+        inputs = (jnp.pad(cols, pad), jnp.pad(jnp.concatenate([cols[1:], cols[-1:]]), pad),
+                  jnp.arange(n_blocks * block, dtype=jnp.int32))
         inputs = tuple(x.reshape((n_blocks, block) + x.shape[1:]) for x in inputs)
-        one_block = jax.checkpoint(lambda carry, xs: lax.scan(step, carry, xs, unroll=unroll)[0])
+        one_block = jax.checkpoint(lambda carry, xs: lax.scan(one, carry, xs, unroll=unroll)[0])
         return lax.scan(lambda carry, xs: (one_block(carry, xs), None), init, inputs)[0]
 
     def measure(carry, on, acc, fdyn, travel):
@@ -624,25 +646,25 @@ def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unrol
     def damped():
         def step(carry, inp):
             xi, u_prev, stats = carry
-            u, t = inp
+            u, t, after = inp
             on = (t >= n_settle) & (t < n_valid)
-            u_next = _sample_after(u_t, t, u_prev, u, n_valid)
+            u_next = _sample_after(after, t, u_prev, u, n_valid)
             stats = measure(stats, on, *_outputs(coef, xi, u, u_prev, u_next))
             return (_advance(coef, xi, u), u, stats), None
 
-        init = (xi0, u_t[0], ((zeros, zeros, zeros), zeros, zeros, zeros))
-        return run(step, init)[2]
+        init = (xi0, u0, ((zeros, zeros, zeros), zeros, zeros, zeros))
+        return run(step, init, lookahead=True)[2]
 
     def undamped():
         def step(carry, inp):
             xi, stats = carry
-            u, t = inp
+            u, t, _ = inp
             on = (t >= n_settle) & (t < n_valid)
             stats = measure(stats, on, *_outputs(bare, xi, u, None, None, damper=False))
             return (_advance(coef, xi, u), stats), None
 
         init = (xi0, ((zeros, zeros, zeros), zeros, zeros, zeros))
-        return run(step, init)[1]
+        return run(step, init, lookahead=False)[1]
 
     if not damper_mask:
         return damped()
@@ -652,11 +674,10 @@ def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unrol
     return lax.cond(any_damper, damped, undamped)
 
 
-def _sample_after(u_t, t, u_prev, u, n_valid):
-    """u_{t+1} of ``u_t (T, ...)``, read in place (an index, not a shifted copy), where it is a
-    measured sample (t + 1 < n_valid), else the road's last slope: 2u_t − u_{t−1} (written
+def _sample_after(after, t, u_prev, u, n_valid):
+    """u_{t+1} where it is a measured sample (t + 1 < n_valid; ``after`` is the road's sample
+    t + 1, read in place), else the road's last slope: 2u_t − u_{t−1} (written
     (u + u) − u_prev, as the native kernel does)."""
-    after = lax.dynamic_index_in_dim(u_t, jnp.minimum(t + 1, u_t.shape[0] - 1), keepdims=False)
     return jnp.where(t + 1 < n_valid, after, (u + u) - u_prev)
 
 
@@ -1125,7 +1146,9 @@ def _trajectory_batch(vehicle, k_s, b_s, roads, dt, *, hold, comfort, dtype):
     def step(carry, inp):
         xi, u_prev = carry
         u, t = inp
-        u_next = _sample_after(u_t, t, u_prev, u, u_t.shape[0])
+        after = lax.dynamic_index_in_dim(u_t, jnp.minimum(t + 1, u_t.shape[0] - 1),
+                                         keepdims=False)
+        u_next = _sample_after(after, t, u_prev, u, u_t.shape[0])
         return (_advance(coef, xi, u), u), jnp.stack(_outputs(coef, xi, u, u_prev, u_next), -1)
 
     steps = jnp.arange(u_t.shape[0], dtype=jnp.int32)

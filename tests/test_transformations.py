@@ -187,14 +187,15 @@ def test_a_transformation_too_big_for_memory_is_refused_before_it_starts():
 
 
 def test_a_derivative_too_big_for_memory_is_refused_before_it_starts():
-    # A derivative holds ~14-20 B per simulation and step: 10⁶ designs on the paper's road
-    # would be ~170 GB in reverse mode. Refused naming it; so is forward mode.
-    k_s = jnp.full(10**6, 9870.0)
+    # Reverse mode holds a few bytes per simulation and step (limits.GRAD_BYTES_PER_STEP):
+    # 10⁷ designs on the paper's road would be hundreds of GB. Refused naming it, in either
+    # mode, before anything is computed.
+    k_s = jnp.full(10**7, 9870.0)
 
     def loss(k):
-        return q.simulate(q.Scenario(), k, jnp.full(10**6, 628.0)).acc_rms.sum()
+        return q.simulate(q.Scenario(), k, jnp.full(10**7, 628.0)).acc_rms.sum()
 
-    with pytest.raises(ValueError, match="reverse-mode .* 1,000,000 simulations of 8,334 steps"):
+    with pytest.raises(ValueError, match="reverse-mode .* 10,000,000 simulations of 8,334 "):
         jax.grad(loss)(k_s)
     with pytest.raises(ValueError, match="forward-mode"):
         jax.jvp(loss, (k_s,), (k_s,))
