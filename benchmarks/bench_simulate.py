@@ -138,7 +138,8 @@ def run_kernel_only(sc, batches, repeats: int, peak_gflops: float):
 
     from qcm_jax import native
     from qcm_jax import road as road_lib
-    from qcm_jax.simulate import _c_masks, _lanes_vehicle, _pack, _recurrence, drive, n_steps
+    from qcm_jax.kernel import _c_masks, _lanes_vehicle, _pack, _recurrence
+    from qcm_jax.simulate import drive, n_steps
 
     steps = n_steps(sc)
     rows = []

@@ -52,8 +52,8 @@ RESPONSE_BYTES = 1200 * 8 * 8  # per design: |H| on 1,200 frequencies, complex a
 TRAJECTORY_BYTES = 12 * 8  # per time step: t, h and the outputs, and their plot line
 HARMONIC_BYTES = 6 * 8  # per road harmonic (spectral method): frequency, amplitude, |H|² terms
 # Per simulation and time step, float32, when simulate is differentiated (the lax.scan kernel's
-# derivative, qcm_jax.simulate._scan_statistics with blocks): in reverse mode the carry once a
-# checkpointed block of qcm_jax.simulate.GRAD_BLOCK steps and one block's steps. Measured on
+# derivative, qcm_jax.kernel._scan_statistics with blocks): in reverse mode the carry once a
+# checkpointed block of qcm_jax.kernel.GRAD_BLOCK steps and one block's steps. Measured on
 # the paper's road, jax.jit(jax.grad) over 4,096 / 16,384 / 65,536 designs: VmHWM 0.72 / 0.98 /
 # 1.96 GB, ~2.4 B a step (89 B when every step was kept); forward mode (jax.jvp) ~0.75 B.
 # Doubled in float64.

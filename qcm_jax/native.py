@@ -1,6 +1,6 @@
 """The time-domain kernel as a compiled CPU custom call (``jax.ffi``), built on first use.
 
-XLA:CPU compiles :func:`qcm_jax.simulate.batch_metrics`'s ``lax.scan`` body into one loop per
+XLA:CPU compiles :func:`qcm_jax.kernel.batch_metrics`'s ``lax.scan`` body into one loop per
 carried array, so every time step reloads the whole state and every per-design coefficient
 (measured: ~8 % of the CPU's FMA peak). ``csrc/recurrence.cc`` runs the same recurrence with
 the state of one SIMD vector of simulations (each its own coefficients and road) held in

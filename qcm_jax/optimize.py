@@ -12,7 +12,7 @@ The paper's problem (eqs. 16–18): find x = (f_ns, ξ_s) in [1, 4] Hz × [0.1, 
 
 The objective is the simulator itself, traced into NSGA-II's compiled generation: each
 (case, design) system's exact recurrence is computed once and every (design, case, road)
-triple is one lane of the kernel (:func:`qcm_jax.simulate.lane_metrics` with ``system=``), one
+triple is one lane of the kernel (:func:`qcm_jax.kernel.lane_metrics` with ``system=``), one
 kernel call per distinct speed; the roads are arguments, so one compiled objective serves any
 seeds, masses and roughness, and its numbers are :func:`qcm_jax.simulate.simulate`'s bit for
 bit. Designs with constraints are ranked feasibility-first.
@@ -39,10 +39,10 @@ from qcm_jax import cases as cases_lib
 from qcm_jax import native, nsga2, programs
 from qcm_jax.criteria import COMFORT_LIMIT, SAFE_MARGIN
 from qcm_jax.design import PAPER_SPACE, DesignSpace, hardware, validate_space, vehicle_of
+from qcm_jax.kernel import lane_metrics
 from qcm_jax.simulate import (
     Scenario,
     check_dtype,
-    lane_metrics,
     n_inputs,
     road_buffer,
     settle_steps,

@@ -11,15 +11,8 @@ import pytest
 
 from qcm_jax import native
 from qcm_jax import road as road_lib
-from qcm_jax.simulate import (
-    Scenario,
-    _blocked_pack,
-    _c_structure,
-    _lanes_vehicle,
-    batch_metrics,
-    simulate,
-    simulate_lanes,
-)
+from qcm_jax.kernel import _c_structure, _lanes_vehicle, batch_metrics
+from qcm_jax.simulate import Scenario, _blocked_pack, simulate, simulate_lanes
 from qcm_jax.vehicle import stiffness_damping
 
 PAPER = Scenario()

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from qcm_jax.compilation_cache import DEFAULT_MAX_MB as CACHE_MAX_MB  # the cache's bound
+from qcm_jax.compilation_cache import DEFAULT_MAX_MB as CACHE_MAX_MB  # noqa: F401 (the bound)
 from qcm_jax.errors import InputError, input_errors
 from qcm_jax.types import ISO_CLASSES
 

@@ -1,6 +1,6 @@
 // The time-domain kernel of qcm_jax as an XLA FFI custom call (CPU).
 //
-// It computes exactly what simulate.lane_metrics's lax.scan computes: for every simulation s
+// It computes exactly what kernel.lane_metrics's lax.scan computes: for every simulation s
 // (its own coefficients, its own road u = roads[road_of[s]]), the shifted FOH recurrence
 //
 //     ξ_0 = −B_1 u_0,   y_k = C ξ_k + (C B_1 + D) u_k,   ξ_{k+1} = A_d ξ_k + (A_d B_1 + B_0) u_k,
