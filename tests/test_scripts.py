@@ -35,6 +35,8 @@ PROMISED = {
                                    "png": ["front.png", "designs.png"]},
     "measured_road.py": {"csv": {"road.csv": None, "results.csv": 2 * 2},
                          "png": ["road.png", "road_psd.png", "results.png"]},
+    "gradient_tuning.py": {"csv": {"designs.csv": 2, "sensitivities.csv": 2 * 5},
+                           "png": ["paths.png"]},
 }
 
 
@@ -181,3 +183,43 @@ def test_the_package_leaves_the_scripts_out():
     assert "scripts" in find_namespace_packages(str(ROOT))  # what the include must drop
     found = find_namespace_packages(str(ROOT), include=find["include"])
     assert "qcm_jax" in found and all(p.split(".")[0] == "qcm_jax" for p in found)
+
+
+def test_gradient_tuning(tmp_path, monkeypatch):
+    _run_in_process("gradient_tuning.py", tmp_path, monkeypatch)
+    got = _check_promised("gradient_tuning.py", tmp_path)
+    designs = got["tables"]["designs.csv"]
+    assert [float(d["sprung_mass"]) for d in designs] == [250.0, 350.0]
+    import qcm_jax as q
+
+    seeds = range(got["summary"]["settings"]["seeds"])
+    for d in designs:
+        m_s, f_ns, xi = float(d["sprung_mass"]), float(d["f_ns"]), float(d["xi"])
+        assert 1.0 <= f_ns <= 4.0 and 0.1 <= xi <= 0.9
+        assert float(d["fdyn_limit"]) == 0.25 * m_s * 10.0  # eq. 3
+        # The tuned design, simulated again here: feasible, and no worse than the grid's best
+        # feasible design (which was simulated with no derivative at all).
+        sc = q.Scenario(vehicle=q.Vehicle(sprung_mass=m_s), road=q.RoadSpec(k=3.0, length=60.0),
+                        speed=40.0)
+        k_s, b_s = q.stiffness_damping(m_s, f_ns, xi)
+        m = q.simulate(sc, [k_s], [b_s], seeds)
+        assert float(m.acc_rms.mean()) == pytest.approx(float(d["acc_rms"]), rel=1e-6)
+        assert float(m.fdyn_rms.mean()) <= float(d["fdyn_limit"])
+        assert float(d["acc_rms"]) <= float(d["grid_acc_rms"]) * (1 + 1e-6)
+        assert float(d["grid_fdyn_rms"]) <= float(d["fdyn_limit"])
+        # d(RMS z̈_s)/d(m_s) with the hardware fixed, against central differences of ordinary
+        # simulate calls (float32: a step of 2 kg keeps rounding well below the difference).
+        row = next(r for r in got["tables"]["sensitivities.csv"]
+                   if float(r["sprung_mass"]) == m_s and r["parameter"] == "sprung_mass")
+
+        def acc(mass):
+            s = sc._replace(vehicle=sc.vehicle._replace(sprung_mass=mass))
+            return float(q.simulate(s, [k_s], [b_s], seeds).acc_rms.mean())
+
+        fd = (acc(m_s + 2.0) - acc(m_s - 2.0)) / 4.0
+        assert float(row["d_acc_rms"]) == pytest.approx(fd, rel=2e-2)
+        # The road's K scales every height by 2^K: d ln(RMS)/dK = ln 2 exactly (linear model).
+        k_row = next(r for r in got["tables"]["sensitivities.csv"]
+                     if float(r["sprung_mass"]) == m_s and r["parameter"] == "road_k")
+        for metric in ("acc_rms", "fdyn_rms"):
+            assert float(k_row[f"elasticity_{metric}"]) == pytest.approx(math.log(2), rel=1e-4)
