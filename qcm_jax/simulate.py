@@ -432,7 +432,8 @@ def _simulate_traced(scenario, k_s, b_s, seeds, *, method, dtype, kernel, unroll
     vehicle, the designs and whichever road settings are traced: a transformation outside a
     jit would otherwise run it operation by operation (~350 small compilations, ~18 s, for
     the first ``jax.grad`` of a mass, then ~3 s a call), where the program compiles once
-    (~4 s) and a new value of any of them runs in milliseconds. The rest of the scenario
+    (~4.7 s) and a new value of any of them costs the simulation alone (~0.1 s for 8 roads of
+    250 m; ``benchmarks/bench_fixed_costs.py --only grad``). The rest of the scenario
     (speed, dt, hold, the road's length, the untraced road settings) is static: the same
     arithmetic as an ordinary call, so the same numbers.
     """
