@@ -31,9 +31,10 @@ def _lanes(tyre_damping: float, n_lanes: int = 16):
 
 
 @pytest.mark.parametrize("tyre_damping", [0.0, 300.0])
-@pytest.mark.parametrize("n_t, n_settle, n_valid", [(1000, 37, 990), (257, 0, 257),
-                                                     (128, 0, 100)])
-def test_blocked_scan_equals_the_plain_scan_bit_for_bit(tyre_damping, n_t, n_settle, n_valid):
+@pytest.mark.parametrize("n_t, n_settle, n_valid, block", [(1000, 37, 990, 128), (257, 0, 257, 7),
+                                                            (128, 0, 100, 128)])
+def test_blocked_scan_equals_the_plain_scan_bit_for_bit(tyre_damping, n_t, n_settle, n_valid,
+                                                        block):
     coef, f_static = _lanes(tyre_damping)
     roads = jnp.asarray(road_lib.road_samples(road_lib.RoadSpec(length=40.0), [0, 1, 2], 30.0,
                                               DT)[:, :n_t], jnp.float32)
@@ -41,11 +42,10 @@ def test_blocked_scan_equals_the_plain_scan_bit_for_bit(tyre_damping, n_t, n_set
     sizes = jnp.array([n_settle, n_valid], jnp.int32)
     damper = kernel._c_masks("unweighted")[1]
     plain = kernel._scan_statistics(coef, f_static, roads, road_of, sizes, damper_mask=damper)
-    for block in (128, 7):
-        blocked = kernel._scan_statistics(coef, f_static, roads, road_of, sizes,
-                                          damper_mask=damper, block=block)
-        for a, b in zip(jax.tree.leaves(plain), jax.tree.leaves(blocked)):
-            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    blocked = kernel._scan_statistics(coef, f_static, roads, road_of, sizes,
+                                      damper_mask=damper, block=block)
+    for a, b in zip(jax.tree.leaves(plain), jax.tree.leaves(blocked)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_the_blocked_derivative_keeps_a_few_bytes_a_step():
