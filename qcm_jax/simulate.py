@@ -373,6 +373,11 @@ def simulate(
         called under a JAX transformation.
     """
     dtype = check_dtype(dtype)
+    if is_traced(seeds):
+        raise ValueError("seeds: the road seeds pick the roads, which are made before the "
+                         "simulation runs, so they cannot be traced (pass them as a list or a "
+                         "numpy array, e.g. seeds=range(n), also inside jit or vmap; vmap over "
+                         "the designs, the vehicle or the road's K instead)")
     if is_traced(scenario, k_s, b_s):
         return _simulate_traced(scenario, k_s, b_s, seeds, method=method, dtype=dtype,
                                 kernel=kernel, unroll=unroll)

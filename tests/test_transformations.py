@@ -201,6 +201,18 @@ def test_a_derivative_too_big_for_memory_is_refused_before_it_starts():
         jax.jvp(loss, (k_s,), (k_s,))
 
 
+def test_traced_seeds_are_refused_with_a_message_that_says_why():
+    # The seeds pick roads made before the simulation: vmap or jit over them is a user's
+    # mistake to be told plainly, not JAX's TracerArrayConversionError.
+    def acc(seeds):
+        return q.simulate(SC, K_S, B_S, seeds=seeds).acc_rms
+
+    with pytest.raises(ValueError, match="seeds: the road seeds pick the roads"):
+        jax.vmap(acc)(jnp.arange(2))
+    with pytest.raises(ValueError, match="seeds=range"):
+        jax.jit(acc)(jnp.arange(2))
+
+
 def test_shape_fixing_parameters_cannot_be_traced():
     with pytest.raises(ValueError, match="speed"):
         jax.grad(lambda v: _loss(SC._replace(speed=v)))(30.0)
