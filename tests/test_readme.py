@@ -28,3 +28,21 @@ def test_timings_name_the_machine():
     assert timed
     for sentence in timed:
         assert re.search(r"test machine|this machine|2-core", sentence), sentence[:160]
+
+
+def test_the_python_examples_run_as_written():
+    # The README's Python blocks, in order, as one program (the second uses the first's
+    # imports), with the Monte Carlo line's 100,000 roads cut to 1,000 to keep the suite fast.
+    blocks = re.findall(r"```python\n(.*?)```", README, re.S)
+    assert len(blocks) >= 2
+    code = "\n".join(blocks)
+    assert "range(100_000)" in code
+    namespace: dict = {}
+    exec(compile(code.replace("range(100_000)", "range(1_000)"), "README.md", "exec"), namespace)
+    assert namespace["m"].acc_rms.shape == (32, 100)
+    assert namespace["mc"].acc_rms.shape == (1_000, 1)
+    import jax
+    import numpy as np
+
+    grad = float(jax.grad(namespace["comfort"])(250.0))
+    assert np.isfinite(grad) and grad < 0  # a heavier body, the same spring: a softer ride
