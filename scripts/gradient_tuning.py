@@ -32,7 +32,7 @@ Writes into ``--out`` (default ``out/gradient_tuning``; files of the same name a
 Run::
 
     python scripts/gradient_tuning.py                     # 250 and 350 kg, 8 roads of 250 m
-    python scripts/gradient_tuning.py --quick             # 60 m roads, 4 seeds, fewer steps
+    python scripts/gradient_tuning.py --quick             # 30 m roads, 4 seeds, fewer steps
     python scripts/gradient_tuning.py --masses 250 --road-k 2 --speed 30 --steps 100
 """
 
@@ -196,7 +196,7 @@ def parse_args(argv=None):
     p.add_argument("--grid", type=int, default=25, help="the check grid's points per axis (25)")
     args = p.parse_args(argv)
     if args.quick:  # smaller defaults; flags given still win
-        p.set_defaults(length=60.0, seeds=4, steps=20, grid=12)
+        p.set_defaults(length=30.0, seeds=4, steps=15, grid=8)
         args = p.parse_args(argv)
     for name in ("seeds", "steps", "grid"):
         if getattr(args, name) < (2 if name == "grid" else 1):

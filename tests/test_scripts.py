@@ -199,7 +199,7 @@ def test_gradient_tuning(tmp_path, monkeypatch):
         assert float(d["fdyn_limit"]) == 0.25 * m_s * 10.0  # eq. 3
         # The tuned design, simulated again here: feasible, and no worse than the grid's best
         # feasible design (which was simulated with no derivative at all).
-        sc = q.Scenario(vehicle=q.Vehicle(sprung_mass=m_s), road=q.RoadSpec(k=3.0, length=60.0),
+        sc = q.Scenario(vehicle=q.Vehicle(sprung_mass=m_s), road=q.RoadSpec(k=3.0, length=30.0),
                         speed=40.0)
         k_s, b_s = q.stiffness_damping(m_s, f_ns, xi)
         m = q.simulate(sc, [k_s], [b_s], seeds)

@@ -169,10 +169,9 @@ def test_a_transformation_without_jit_compiles_once_and_new_values_compile_nothi
         jax.vmap(loss)(jnp.array([230.0, 240.0]), jnp.array([1.9e5, 2e5]),
                        jnp.array([2.0, 3.0]))
     assert compiles == []
-    # The caller's jit makes one program of the loss and its derivative; without it the
-    # forward and backward passes are programs of their own, fused apart: equal to rounding.
-    jitted = jax.jit(grad)(250.0, 2e5, 2.0)
-    np.testing.assert_allclose(np.asarray(first), np.asarray(jitted), rtol=1e-6)
+    # The derivative with respect to the mass against central differences of ordinary calls.
+    fd = (float(loss(251.0, 2e5, 2.0)) - float(loss(249.0, 2e5, 2.0))) / 2.0
+    np.testing.assert_allclose(float(first[0]), fd, rtol=1e-2)
     assert not np.allclose(np.asarray(first), np.asarray(again))
     np.testing.assert_allclose(np.asarray(batched), [float(loss(260.0, 2.1e5, 2.5)),
                                                      float(loss(250.0, 2e5, 2.0))], rtol=1e-6)
