@@ -398,8 +398,7 @@ def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unrol
         if not block:
             def one(carry, inp):
                 u, t = inp
-                after = (lax.dynamic_index_in_dim(u_t, jnp.minimum(t + 1, n_t - 1),
-                                                  keepdims=False) if lookahead else None)
+                after = _next_sample(u_t, t) if lookahead else None
                 return step(carry, (u, t, after))
 
             steps = jnp.arange(n_t, dtype=jnp.int32)
@@ -456,6 +455,12 @@ def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unrol
                          if damper_mask >> (m * n + j) & 1]
     any_damper = jnp.any(jnp.stack([t != 0 for t in terms]))
     return lax.cond(any_damper, damped, undamped)
+
+
+def _next_sample(u_t, t):
+    """Row t + 1 of ``u_t (T, ...)`` (row T − 1 at the end), read in place: an index, not a
+    shifted copy."""
+    return lax.dynamic_index_in_dim(u_t, jnp.minimum(t + 1, u_t.shape[0] - 1), keepdims=False)
 
 
 def _sample_after(after, t, u_prev, u, n_valid):

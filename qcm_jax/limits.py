@@ -146,7 +146,8 @@ def check_road(road, speed: float, dt: float, *, settle_time: float = 0.0,
     samples, harmonics = road_sizes(road, speed, dt)
     if samples == 0.0 or not math.isfinite(float(settle_time)) or float(settle_time) < 0:
         return  # invalid one by one: for the validators to name
-    hint = "use a shorter road length, a higher speed or a larger dt"
+    shorter = "a shorter road length, a higher speed or a larger dt"
+    hint = f"use {shorter}"
     check_count(f"road samples L/(v·dt) (length {road.length:g} m, speed {speed:g} m/s, "
                 f"dt {dt:g} s)", samples, limit=INT32_MAX if method != "spectral" else 2**62,
                 hint=hint)
@@ -163,7 +164,7 @@ def check_road(road, speed: float, dt: float, *, settle_time: float = 0.0,
                 hint=hint)
     check_memory(f"{n_roads:,} road(s) of {_n(samples)} samples",
                  n_roads * (samples + 1) * ROAD_BYTES_PER_SAMPLE,
-                 hint=hint if n_roads <= ROADS_AT_ONCE else f"use fewer road seeds, or {hint[4:]}")
+                 hint=hint if n_roads <= ROADS_AT_ONCE else f"use fewer road seeds, or {shorter}")
 
 
 def _settle_time(scenario) -> float:

@@ -47,6 +47,7 @@ from qcm_jax.kernel import (
     _coefficients,
     _lane_rows,
     _lanes_vehicle,
+    _next_sample,
     _outputs,
     _rows_metrics,
     _sample_after,
@@ -692,9 +693,7 @@ def _trajectory_batch(vehicle, k_s, b_s, roads, dt, *, hold, comfort, dtype):
     def step(carry, inp):
         xi, u_prev = carry
         u, t = inp
-        after = lax.dynamic_index_in_dim(u_t, jnp.minimum(t + 1, u_t.shape[0] - 1),
-                                         keepdims=False)
-        u_next = _sample_after(after, t, u_prev, u, u_t.shape[0])
+        u_next = _sample_after(_next_sample(u_t, t), t, u_prev, u, u_t.shape[0])
         return (_advance(coef, xi, u), u), jnp.stack(_outputs(coef, xi, u, u_prev, u_next), -1)
 
     steps = jnp.arange(u_t.shape[0], dtype=jnp.int32)

@@ -57,10 +57,12 @@ def test_a_long_table_says_where_its_other_rows_are(tmp_path, capsys):
     argv = ["simulate", "--fn", "1:2:41", "--xi", "0.2"]
     code, out, err = run(capsys, *argv)
     assert code == 0, err
-    assert out.rstrip().splitlines()[-1] == "... 1 more row (write them all with --out DIR or --json)"
+    last = out.rstrip().splitlines()[-1]
+    assert last == "... 1 more row (write them all with --out DIR or --json)"
     code, out, err = run(capsys, *argv, "--out", str(tmp_path / "run"))
     assert code == 0, err
-    assert out.rstrip().splitlines()[-1] == f"... 1 more row (all in {tmp_path / 'run' / 'results.csv'})"
+    csv_path = tmp_path / "run" / "results.csv"
+    assert out.rstrip().splitlines()[-1] == f"... 1 more row (all in {csv_path})"
     assert len(list(csv.DictReader(open(tmp_path / "run" / "results.csv")))) == 41
 
 

@@ -64,6 +64,5 @@ def test_the_blocked_derivative_keeps_a_few_bytes_a_step():
         return sum(jnp.sum(s) for s in sums)
 
     memory = jax.jit(jax.grad(loss)).lower(1.0).compile().memory_analysis()
-    if memory is None:
-        pytest.skip("this backend reports no memory analysis")
+    assert memory is not None  # XLA:CPU reports it (the suite runs on the CPU)
     assert memory.temp_size_in_bytes < 256 * 4096 * 4, memory.temp_size_in_bytes
