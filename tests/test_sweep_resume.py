@@ -41,12 +41,40 @@ def _env() -> dict:
 
 
 def _blocks(folder: Path) -> list[Path]:
-    return sorted((folder / sweep.CHECKPOINT_DIR).glob("block_*.npz"))
+    try:  # the folder vanishes when the sweep finishes (a finished sweep keeps no checkpoint)
+        return sorted((folder / sweep.CHECKPOINT_DIR).glob("block_*.npz"))
+    except FileNotFoundError:
+        return []
 
 
 def _files(folder: Path) -> dict:
     return {p.relative_to(folder).as_posix(): p.read_bytes()
             for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def _caught_mid_way(folder: Path) -> bool:
+    """Run the sweep into ``folder``, freeze it once 3 blocks are on disk and kill it; False
+    if it finished (or failed) before that."""
+    victim = subprocess.Popen(_qcm(*SWEEP, "--checkpoint-every", BLOCK, "--out", str(folder)),
+                              env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + TIMEOUT_S
+        while time.monotonic() < deadline and victim.poll() is None:
+            if len(_blocks(folder)) >= 3:
+                victim.send_signal(signal.SIGSTOP)  # frozen: what is on disk is what is killed
+                break
+            time.sleep(0.002)
+        if victim.poll() is not None:
+            err = victim.stderr.read().decode()
+            assert victim.returncode == 0, f"the sweep failed: {err[-2000:]}"
+            return False
+        victim.send_signal(signal.SIGKILL)
+        victim.wait(timeout=30)
+        return True
+    finally:
+        if victim.poll() is None:
+            victim.kill()
+            victim.wait()
 
 
 @pytest.fixture(scope="module")
@@ -57,26 +85,15 @@ def runs(tmp_path_factory):
     # The uninterrupted run first, in this process: it compiles the programs every resume
     # below runs (and puts them in the suite's cache, where the victim may find them).
     assert cli.main([*SWEEP, "--out", str(reference)]) == 0
-    victim = subprocess.Popen(_qcm(*SWEEP, "--checkpoint-every", BLOCK, "--out", str(killed)),
-                              env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    try:
-        deadline = time.monotonic() + TIMEOUT_S
-        n_done = 0
-        while time.monotonic() < deadline and victim.poll() is None:
-            if len(_blocks(killed)) >= 3:
-                victim.send_signal(signal.SIGSTOP)  # frozen: what is on disk is what is killed
-                n_done = len(_blocks(killed))
-                break
-            time.sleep(0.002)
-        assert victim.poll() is None, (
-            f"the sweep ended before it could be killed ({n_done} blocks); use smaller blocks."
-            f" stderr: {victim.stderr.read().decode()[-2000:]}")
-        victim.send_signal(signal.SIGKILL)
-        victim.wait(timeout=30)
-    finally:
-        if victim.poll() is None:
-            victim.kill()
-            victim.wait()
+    # Caught mid-way by polling: on a loaded machine the poller can sleep through the whole
+    # run, so a sweep that finished first is run again (a fresh folder), at most 3 times.
+    for attempt in range(3):
+        folder = root / f"victim{attempt}"
+        if _caught_mid_way(folder):
+            folder.rename(killed)
+            break
+    else:
+        pytest.fail("the sweep ended before it could be killed, 3 times; use smaller blocks")
     assert 3 <= len(_blocks(killed)) < 80 and not (killed / "sweep.csv").exists()
     shutil.copytree(killed, root / "killed_copy")
     return {"killed": killed, "reference": reference, "killed_copy": root / "killed_copy"}
