@@ -256,9 +256,9 @@ def lane_metrics(vehicle: Vehicle, k_s, b_s, road_of, roads, sizes, dt, *, hold:
     road_of = jnp.pad(road_of, (0, pad), mode="edge") if pad else road_of
     if system is not None:
         system = jnp.asarray(system, jnp.int32)
-        pack = pack[:, jnp.pad(system, (0, pad), mode="edge") if pad else system]
-    m = lane_statistics(pack, roads, road_of, sizes, comfort=comfort, dtype=dtype, kernel=kernel,
-                        unroll=unroll)
+        system = jnp.pad(system, (0, pad), mode="edge") if pad else system
+    m = lane_statistics(pack, roads, road_of, sizes, system, comfort=comfort, dtype=dtype,
+                        kernel=kernel, unroll=unroll)
     return Metrics(*(x[:n] for x in m))
 
 
@@ -292,12 +292,14 @@ def lane_coefficients(vehicle: Vehicle, k_s, b_s, dt, *, hold: str = "foh",
     return _pack(rec, veh.static_force)
 
 
-def lane_statistics(pack, roads, road_of, sizes, *, comfort: str = "unweighted",
+def lane_statistics(pack, roads, road_of, sizes, system=None, *, comfort: str = "unweighted",
                     dtype=np.float32, kernel: str | None = None, unroll: int = 1) -> Metrics:
     """The second half of :func:`lane_metrics`: run the packed lanes over their roads.
 
-    ``pack (K, n_pad)`` from :func:`lane_coefficients`, ``road_of (n_pad,)``; fields
-    ``(n_pad,)``.
+    ``pack (K, n_systems)`` from :func:`lane_coefficients`, ``road_of (n_pad,)`` and
+    ``system (n_pad,)`` int32, the column of ``pack`` each lane runs (None: lane l runs
+    column l); fields ``(n_pad,)``. The native kernel reads each lane's column where it is;
+    the scan gathers them first (the same numbers).
     """
     dtype = np.dtype(dtype)
     nonzero = _c_structure(comfort)
@@ -306,11 +308,14 @@ def lane_statistics(pack, roads, road_of, sizes, *, comfort: str = "unweighted",
     roads = jnp.asarray(roads).astype(dtype)
     sizes = lax.optimization_barrier(jnp.asarray(sizes, jnp.int32))  # a count, never a constant
     if native.resolve(kernel) == "native":
-        stats = _native_packed(pack, roads, road_of, sizes,
+        system = (jnp.arange(pack.shape[1], dtype=jnp.int32) if system is None
+                  else jnp.asarray(system, jnp.int32))
+        stats = _native_packed(pack, roads, road_of, sizes, system,
                                (n_states, n_outputs, mask, damper_mask))
         sums, (fmax, lift, tmax) = tuple(stats[:n_outputs]), stats[n_outputs:]
     else:
-        coef, f_static = _unpack(pack, n_states, n_outputs, mask)
+        coef, f_static = _unpack(pack if system is None else pack[:, system], n_states,
+                                 n_outputs, mask)
         sums, fmax, lift, tmax = _scan_statistics(coef, f_static, roads, road_of, sizes, unroll,
                                                   damper_mask)
     # A count per lane behind a barrier: XLA divides by a broadcast scalar as a multiplication
@@ -324,7 +329,7 @@ def lane_statistics(pack, roads, road_of, sizes, *, comfort: str = "unweighted",
     return Metrics(acc, fdyn, travel, fmax, tmax, lift / count, status)
 
 
-def _lane_rows(pack, roads, road_of, sizes, **static) -> jax.Array:
+def _lane_rows(pack, roads, road_of, sizes, system=None, **static) -> jax.Array:
     """:func:`lane_statistics` as one ``(7, n_pad)`` array, a row per :class:`Metrics` field
     in its order (``status`` as a number of the float dtype: a small integer, exact).
 
@@ -332,7 +337,7 @@ def _lane_rows(pack, roads, road_of, sizes, **static) -> jax.Array:
     transfer, where seven fields were seven kernels (XLA:CPU compiles each as its own LLVM
     module: ~0.06 against ~0.12 s a shape). :func:`_rows_metrics` turns it back into fields.
     """
-    m = lane_statistics(pack, roads, road_of, sizes, **static)
+    m = lane_statistics(pack, roads, road_of, sizes, system, **static)
     return jnp.stack([*m[:-1], m.status.astype(m.acc_rms.dtype)])
 
 
@@ -491,23 +496,23 @@ def _unpack(pack, n: int, m: int, mask: int):
     return coef, f_static
 
 
-@partial(jax.custom_jvp, nondiff_argnums=(4,))
-def _native_packed(pack, roads, road_of, sizes, static):
+@partial(jax.custom_jvp, nondiff_argnums=(5,))
+def _native_packed(pack, roads, road_of, sizes, system, static):
     n, m, mask, damper_mask = static
-    return native.recurrence(pack, roads, road_of, sizes, n_states=n, n_outputs=m, c_mask=mask,
-                             damper_mask=damper_mask)
+    return native.recurrence(pack, roads, road_of, sizes, system, n_states=n, n_outputs=m,
+                             c_mask=mask, damper_mask=damper_mask)
 
 
 @_native_packed.defjvp
 def _native_packed_jvp(static, primals, tangents):
     """Values and derivatives of the same arithmetic, through the ``lax.scan`` kernel (its
     values equal the native kernel's bit for bit, so they are not computed a second time).
-    The integer inputs (road rows, step counts) have no derivative."""
+    The integer inputs (road rows, step counts, systems) have no derivative."""
     n, m, mask, damper_mask = static
-    pack, roads, road_of, sizes = primals
+    pack, roads, road_of, sizes, system = primals
 
     def scan(pack, roads):
-        coef, f_static = _unpack(pack, n, m, mask)
+        coef, f_static = _unpack(pack[:, system], n, m, mask)
         sums, fmax, lift, tmax = _scan_statistics(coef, f_static, roads, road_of, sizes,
                                                   damper_mask=damper_mask, block=GRAD_BLOCK)
         return jnp.stack([*sums, fmax, lift, tmax])

@@ -40,6 +40,7 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from qcm_jax import programs
@@ -140,16 +141,20 @@ def threads() -> int:
     return max(1, cores // max(1, jax.local_device_count("cpu")))
 
 
-def recurrence(coef, roads, road_of, sizes, *, n_states: int, n_outputs: int, c_mask: int,
-               damper_mask: int = 0):
+def recurrence(coef, roads, road_of, sizes, system_of=None, *, n_states: int, n_outputs: int,
+               c_mask: int, damper_mask: int = 0):
     """Run the kernel: statistics ``(n_outputs + 3, n_sims)``.
 
     Args:
-        coef: ``(K, n_sims)`` rows A_d (row-major), A_d B_1 + B_0, B_1, C (row-major, zeros
+        coef: ``(K, n_systems)`` rows A_d (row-major), A_d B_1 + B_0, B_1, C (row-major, zeros
             where ``c_mask`` has no bit), C B_1 + D, F_dyn's coefficient of
-            u_{k+1} − u_{k−1} (c_p/2dt), F_stat; K = n² + 2n + m·n + m + 2.
+            u_{k+1} − u_{k−1} (c_p/2dt), F_stat; K = n² + 2n + m·n + m + 2: one column per
+            system (a design on a vehicle at a time step).
         roads: ``(n_roads, T)`` input samples, the same dtype (float32 or float64).
         road_of: ``(n_sims,)`` int32, the row of ``roads`` each simulation drives.
+        system_of: ``(n_sims,)`` int32, the column of ``coef`` each simulation runs; None:
+            simulation s runs column s (``n_systems = n_sims``). A simulation's numbers are
+            those of its own column and road, whatever the other lanes run.
         sizes: ``(2,)`` int32 (n_settle, n_valid): samples advanced but not measured, and
             samples used (≤ T; the rest of each row is never read). Data, not attributes: a
             new step count compiles nothing.
@@ -165,9 +170,11 @@ def recurrence(coef, roads, road_of, sizes, *, n_states: int, n_outputs: int, c_
     programs.note_native((n_states, n_outputs, c_mask, damper_mask))
     name = _library(n_states, n_outputs, c_mask, damper_mask)[
         {np.float32: 0, np.float64: 1}[dtype.type]]
-    shape = (n_outputs + 3, coef.shape[1])
+    if system_of is None:
+        system_of = jnp.arange(coef.shape[1], dtype=np.int32)
+    shape = (n_outputs + 3, road_of.shape[0])
     call = jax.ffi.ffi_call(name, jax.ShapeDtypeStruct(shape, dtype), vmap_method="sequential")
-    return call(roads, road_of, coef, sizes, threads=np.int64(threads()))
+    return call(roads, road_of, system_of, coef, sizes, threads=np.int64(threads()))
 
 
 _LOADED: dict = {}

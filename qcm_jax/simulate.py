@@ -221,23 +221,39 @@ def _start_pack(vehicle, k_s, b_s, dt, *, hold, comfort, dtype):
 
 
 def _blocked_run(vehicle, k_s, b_s, road_of, roads, sizes, dt, *, hold, comfort, dtype,
-                 kernel, unroll, stats=None, index=None, pack=None) -> jax.Array:
+                 kernel, unroll, index, stats=None, pack=None) -> jax.Array:
     """:func:`lane_metrics` as the two programs above (lanes already whole vectors), as
     :func:`_lane_rows`' ``(7, n_lanes)`` table.
 
-    With ``index`` (``(n_lanes,)`` ints), ``vehicle``, ``k_s`` and ``b_s`` describe distinct
-    systems and lane l runs system ``index[l]``: each system's coefficients are computed once
-    however many roads it drives (a design grid over 10 roads: 10× fewer exponentials), and
-    are the same numbers as if computed per lane (a system's coefficients are its own).
+    ``vehicle``, ``k_s`` and ``b_s`` describe distinct systems and lane l runs system
+    ``index[l]`` (``(n_lanes,)`` ints): each system's coefficients are computed once however
+    many roads it drives (a design grid over 10 roads: 10× fewer exponentials), and the kernel
+    reads each lane's column of them where it is (no per-lane copy to make and transfer). The
+    same numbers as if computed per lane (a system's coefficients are its own). ``pack``:
+    the systems' coefficients computed already (``(K, n_systems)``, a device array or numpy).
+    The columns are padded to the lanes (copies of the last, never read), so a chunk shape
+    is one compiled program whatever its number of distinct systems.
     """
     if pack is None:
         pack = _blocked_pack(vehicle, k_s, b_s, dt, hold=hold, comfort=comfort, dtype=dtype)
-    if index is not None:
-        pack = pack[:, index]
+        pack = _pad_columns(pack, max(pack.shape[1], len(index)))
+    index = np.asarray(index, np.int32)
     if stats is not None:
-        return stats(pack, road_of, roads, sizes)
-    return _stats_program(pack, roads, road_of, sizes, comfort=comfort, dtype=dtype,
+        return stats(pack, road_of, index, roads, sizes)
+    return _stats_program(pack, roads, road_of, sizes, index, comfort=comfort, dtype=dtype,
                           kernel=kernel, unroll=unroll)
+
+
+def _pad_columns(pack: np.ndarray, width: int) -> np.ndarray:
+    """``pack (K, n)`` with copies of its last column up to ``width`` columns."""
+    extra = width - pack.shape[1]
+    return np.pad(pack, ((0, 0), (0, extra)), mode="edge") if extra > 0 else pack
+
+
+def _systems_width(n: int) -> int:
+    """Columns a run's shared coefficient table is padded to: a power of two from
+    :data:`MIN_LANES` (one compiled chunk program per power, not per number of designs)."""
+    return max(MIN_LANES, _next_pow2(n))
 
 
 def simulate_lanes(scenario: Scenario, k_s, b_s, roads, *, n_settle: int = 0,
@@ -548,23 +564,21 @@ def _runner(hold, comfort, dtype, kernel, unroll, mesh):
         return partial(_blocked_run, **static)
     lane, rep = PartitionSpec(distributed.AXIS), PartitionSpec()
 
-    def run(pack, road_of, roads, sizes):
-        return _lane_rows(pack, roads, road_of, sizes, comfort=comfort, dtype=dtype,
-                         kernel=kernel, unroll=unroll)
+    def run(pack, road_of, system, roads, sizes):
+        return _lane_rows(pack, roads, road_of, sizes, system, comfort=comfort, dtype=dtype,
+                          kernel=kernel, unroll=unroll)
 
-    mapped = jax.jit(jax.shard_map(run, mesh=mesh,
-                                   in_specs=(PartitionSpec(None, distributed.AXIS), lane, rep,
-                                             rep),
+    mapped = jax.jit(jax.shard_map(run, mesh=mesh, in_specs=(rep, lane, lane, rep, rep),
                                    out_specs=PartitionSpec(None, distributed.AXIS),
                                    check_vma=False), compiler_options=KERNEL_COMPILER_OPTIONS)
 
-    def sharded(pack, road_of, roads, sizes):
-        specs = (PartitionSpec(None, distributed.AXIS), lane, rep, rep)
+    def sharded(pack, road_of, system, roads, sizes):
+        specs = (rep, lane, lane, rep, rep)
         return mapped(*(distributed.to_global(np.asarray(a), mesh, sp)
-                        for a, sp in zip((pack, road_of, roads, sizes), specs)))
+                        for a, sp in zip((pack, road_of, system, roads, sizes), specs)))
 
-    # The coefficients as on one device (the same program, so the same bits), the kernel on
-    # every device's share of the lanes.
+    # The coefficients as on one device (the same program, so the same bits), replicated; the
+    # kernel on every device's share of the lanes.
     return partial(_blocked_run, stats=sharded, **static)
 
 
@@ -640,7 +654,8 @@ def _chunked(run, scenario: Scenario, k_s, b_s, seeds, dtype, max_batch: int, on
     table_key, table = None, None
     pack_all = pending = None
     if plan.chunks > 1 and n_designs <= MAX_SHARED_DESIGNS:  # every chunk's designs, once
-        # started now, read once the first chunk's roads are made (they overlap)
+        # started now, read once the first chunk's roads are made (they overlap); on the
+        # device once, and every chunk's lanes read their design's column there
         pending = _start_pack(_lanes_vehicle(scenario.vehicle, (n_designs,), dtype, xp=np),
                               k_s, b_s, dt, hold=scenario.hold, comfort=scenario.comfort,
                               dtype=dtype)
@@ -659,8 +674,11 @@ def _chunked(run, scenario: Scenario, k_s, b_s, seeds, dtype, max_batch: int, on
             vehicle = _lanes_vehicle(scenario.vehicle, (len(uniq),), dtype, xp=np)
             got = run(vehicle, k_s[uniq], b_s[uniq], road_of, table, sizes, dt, index=index)
         else:
-            pack_all = pending() if pack_all is None else pack_all
-            got = run(None, None, None, road_of, table, sizes, dt, pack=pack_all[:, design])
+            if pack_all is None:
+                pack_all = pending()
+                pack_all = _pad_columns(pack_all, _systems_width(pack_all.shape[1]))
+                pack_all = pack_all if mesh is not None else jax.device_put(pack_all)
+            got = run(None, None, None, road_of, table, sizes, dt, pack=pack_all, index=design)
         for o, f in zip(out, distributed.to_host(got)):
             o[i0 : i0 + n_real] = f[:n_real]
         if on_chunk is not None:

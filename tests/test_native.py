@@ -69,10 +69,14 @@ def test_native_result_independent_of_batch_position_roads_and_threads(monkeypat
     roads = np.asarray(road_lib.road_samples(sc.road, np.arange(3), sc.speed, sc.dt))
     n_t = roads.shape[1]
 
-    def stats(cols, road_of, table=roads, sizes=(7, n_t)):
-        out = native.recurrence(jnp.asarray(pack[:, cols]), jnp.asarray(table),
+    def stats(cols, road_of, table=roads, sizes=(7, n_t), by_index=False):
+        # by_index: the whole table, each lane reading its column (system_of), instead of a
+        # copy of the lanes' columns
+        coef = pack if by_index else pack[:, cols]
+        system = jnp.asarray(np.arange(37)[cols], jnp.int32) if by_index else None
+        out = native.recurrence(jnp.asarray(coef), jnp.asarray(table),
                                 jnp.asarray(road_of, jnp.int32), jnp.asarray(sizes, jnp.int32),
-                                n_states=4, n_outputs=3, c_mask=mask)
+                                system, n_states=4, n_outputs=3, c_mask=mask)
         return np.asarray(out)
 
     # Reference: every simulation alone (one lane, one road).
@@ -85,6 +89,8 @@ def test_native_result_independent_of_batch_position_roads_and_threads(monkeypat
         np.testing.assert_array_equal(stats(cols, grid_of), ref.reshape(6, -1))
         mixed = np.random.default_rng(threads).permutation(cols.size)
         np.testing.assert_array_equal(stats(cols[mixed], grid_of[mixed]),
+                                      ref.reshape(6, -1)[:, mixed])
+        np.testing.assert_array_equal(stats(cols[mixed], grid_of[mixed], by_index=True),
                                       ref.reshape(6, -1)[:, mixed])
         np.testing.assert_array_equal(stats(slice(20, 25), [2] * 5), ref[:, 2, 20:25])
     longer = np.pad(roads, ((0, 0), (0, 100)), constant_values=np.nan)
@@ -210,3 +216,24 @@ def test_thread_count_from_the_environment(monkeypatch):
             native.check_environment()
     monkeypatch.delenv(native.ENV_THREADS)
     assert 1 <= native.threads() <= (os.cpu_count() or 1)
+
+
+@needs_native
+def test_native_refuses_an_index_out_of_range():
+    # A road row or a coefficient column past the table is the kernel's error, never a read
+    # of memory that is not the caller's.
+    sc = PAPER._replace(road=PAPER.road._replace(length=30.0))
+    pack, mask = _inputs(*_designs(3, seed=3), sc)
+    roads = jnp.asarray(road_lib.road_samples(sc.road, np.arange(2), sc.speed, sc.dt))
+    sizes = jnp.asarray([0, roads.shape[1]], jnp.int32)
+
+    def run(road_of, system):
+        return np.asarray(native.recurrence(
+            jnp.asarray(pack), roads, jnp.asarray(road_of, jnp.int32), sizes,
+            jnp.asarray(system, jnp.int32), n_states=4, n_outputs=3, c_mask=mask))
+
+    assert run([0, 1], [2, 0]).shape == (6, 2)
+    with pytest.raises(Exception, match="system index is out of range"):
+        run([0, 1], [3, 0])
+    with pytest.raises(Exception, match="road index is out of range"):
+        run([2, 1], [0, 0])

@@ -35,7 +35,8 @@
 // the other simulations' roads or on the thread count.
 //
 // Inputs:  roads (n_roads, T); road_of (S,) int32 row of each simulation's road;
-//          coef (K, S) with rows, in order, A_d (N×N, row-major), g = A_d B_1 + B_0 (N),
+//          system_of (S,) int32 column of coef each simulation runs (its design and vehicle);
+//          coef (K, n_systems) with rows, in order, A_d (N×N, row-major), g = A_d B_1 + B_0 (N),
 //          B_1 (N), C (M×N, row-major), C B_1 + D (M), d_v (1), F_stat (1);
 //          sizes (2,) int32: n_settle (samples advanced, not measured), n_valid (samples used).
 // Output:  stats (M + 3, S): Σ y_0², …, Σ y_{M−1}², max |F_dyn|, lift-off count, max |travel|.
@@ -188,8 +189,9 @@ void run_lanes(const typename Simd<T>::V* c, const T* const* u, bool uniform, in
 }
 
 template <typename T>
-void run_block(const T* roads, int64_t n_t, const int32_t* road_of, const T* coef,
-               int64_t n_sims, int64_t s0, int64_t n_settle, int64_t n_valid, T* out) {
+void run_block(const T* roads, int64_t n_t, const int32_t* road_of, const int32_t* system_of,
+               const T* coef, int64_t n_systems, int64_t n_sims, int64_t s0, int64_t n_settle,
+               int64_t n_valid, T* out) {
   using V = typename Simd<T>::V;
   constexpr int W = Simd<T>::W;
 
@@ -198,7 +200,8 @@ void run_block(const T* roads, int64_t n_t, const int32_t* road_of, const T* coe
   bool uniform = true;
   for (int l = 0; l < W; ++l) {
     const int64_t s = std::min<int64_t>(s0 + l, n_sims - 1);
-    for (int k = 0; k < K; ++k) c[k][l] = coef[k * n_sims + s];
+    const T* column = coef + system_of[s];
+    for (int k = 0; k < K; ++k) c[k][l] = column[k * n_systems];
     u[l] = roads + static_cast<int64_t>(road_of[s]) * n_t;
     uniform = uniform && u[l] == u[0];
   }
@@ -217,13 +220,15 @@ void run_block(const T* roads, int64_t n_t, const int32_t* road_of, const T* coe
 }
 
 template <typename T>
-void run_all(const T* roads, int64_t n_t, const int32_t* road_of, const T* coef,
-             int64_t n_sims, int64_t n_settle, int64_t n_valid, T* out, int64_t threads) {
+void run_all(const T* roads, int64_t n_t, const int32_t* road_of, const int32_t* system_of,
+             const T* coef, int64_t n_systems, int64_t n_sims, int64_t n_settle,
+             int64_t n_valid, T* out, int64_t threads) {
   constexpr int W = Simd<T>::W;
   const int64_t tasks = (n_sims + W - 1) / W;
   auto work = [&](int64_t begin, int64_t end) {
     for (int64_t task = begin; task < end; ++task)
-      run_block<T>(roads, n_t, road_of, coef, n_sims, task * W, n_settle, n_valid, out);
+      run_block<T>(roads, n_t, road_of, system_of, coef, n_systems, n_sims, task * W,
+                   n_settle, n_valid, out);
   };
   const int64_t n = std::max<int64_t>(1, std::min<int64_t>(threads, tasks));
   if (n == 1) {
@@ -250,28 +255,36 @@ void run_all(const T* roads, int64_t n_t, const int32_t* road_of, const T* coef,
 
 template <ffi::DataType DT>
 ffi::Error Recurrence(ffi::Buffer<DT> roads, ffi::Buffer<ffi::S32> road_of,
-                      ffi::Buffer<DT> coef, ffi::Buffer<ffi::S32> sizes,
-                      ffi::ResultBuffer<DT> stats, int64_t threads) {
+                      ffi::Buffer<ffi::S32> system_of, ffi::Buffer<DT> coef,
+                      ffi::Buffer<ffi::S32> sizes, ffi::ResultBuffer<DT> stats,
+                      int64_t threads) {
   using T = ffi::NativeType<DT>;
   auto rd = roads.dimensions();
   auto cd = coef.dimensions();
   auto od = stats->dimensions();
-  if (rd.size() != 2 || cd.size() != 2 || od.size() != 2 || road_of.element_count() != cd[1] ||
-      sizes.element_count() != 2)
+  const int64_t n_sims = road_of.element_count();
+  if (rd.size() != 2 || cd.size() != 2 || od.size() != 2 ||
+      system_of.element_count() != n_sims || sizes.element_count() != 2)
     return ffi::Error::InvalidArgument(
-        "qcm recurrence: roads (R, T), road_of (S,), coef (K, S), sizes (2,), stats (St, S)");
-  const int64_t n_roads = rd[0], n_t = rd[1], n_sims = cd[1];
+        "qcm recurrence: roads (R, T), road_of (S,), system_of (S,), coef (K, n_systems), "
+        "sizes (2,), stats (St, S)");
+  const int64_t n_roads = rd[0], n_t = rd[1], n_systems = cd[1];
   if (cd[0] != K || od[0] != kStats || od[1] != n_sims)
     return ffi::Error::InvalidArgument("qcm recurrence: shapes do not match the built system");
   const int32_t* idx = road_of.typed_data();
   const int64_t n_settle = sizes.typed_data()[0], n_valid = sizes.typed_data()[1];
-  if (n_settle < 0 || n_settle >= n_valid || n_valid > n_t || n_roads < 1 || n_sims < 1)
+  if (n_settle < 0 || n_settle >= n_valid || n_valid > n_t || n_roads < 1 || n_sims < 1 ||
+      n_systems < 1)
     return ffi::Error::InvalidArgument("qcm recurrence: need 0 <= n_settle < n_valid <= T");
-  for (int64_t s = 0; s < n_sims; ++s)
+  const int32_t* sys = system_of.typed_data();
+  for (int64_t s = 0; s < n_sims; ++s) {
     if (idx[s] < 0 || idx[s] >= n_roads)
       return ffi::Error::InvalidArgument("qcm recurrence: a road index is out of range");
-  run_all<T>(roads.typed_data(), n_t, idx, coef.typed_data(), n_sims, n_settle, n_valid,
-             stats->typed_data(), threads);
+    if (sys[s] < 0 || sys[s] >= n_systems)
+      return ffi::Error::InvalidArgument("qcm recurrence: a system index is out of range");
+  }
+  run_all<T>(roads.typed_data(), n_t, idx, sys, coef.typed_data(), n_systems, n_sims,
+             n_settle, n_valid, stats->typed_data(), threads);
   return ffi::Error::Success();
 }
 
@@ -280,6 +293,7 @@ ffi::Error Recurrence(ffi::Buffer<DT> roads, ffi::Buffer<ffi::S32> road_of,
 #define QCM_BIND(DT)                        \
   ffi::Ffi::Bind()                          \
       .Arg<ffi::Buffer<DT>>()               \
+      .Arg<ffi::Buffer<ffi::S32>>()         \
       .Arg<ffi::Buffer<ffi::S32>>()         \
       .Arg<ffi::Buffer<DT>>()               \
       .Arg<ffi::Buffer<ffi::S32>>()         \
