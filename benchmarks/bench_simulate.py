@@ -26,6 +26,13 @@ Usage::
     python benchmarks/bench_simulate.py             # full run, writes results/simulate.json
     python benchmarks/bench_simulate.py --quick     # tiny sizes (the smoke test)
     python benchmarks/bench_simulate.py --max-batch 10000 --repeats 5
+    python benchmarks/bench_simulate.py --overhead --baseline /tmp/base   # simulate vs kernel
+
+``--overhead`` measures only what ``simulate`` adds around the kernel at 100,000 simulations:
+fresh processes, each timing ``simulate`` and the kernel alone (best of ``--repeats``, at
+least 7), and with ``--baseline DIR`` (a checkout of another commit) the same in that tree's
+``qcm_jax`` (``PYTHONPATH=DIR``), the trees taking turns for ``--rounds`` rounds: on a shared
+machine only such pairs compare. Writes ``results/simulate_overhead.json``.
 """
 
 from __future__ import annotations
@@ -416,6 +423,57 @@ def run_figs67(sc, n_fn: int, n_xi: int, n_seeds: int, repeats: int, lsim_per_si
 # ---------------------------------------------------------------------------------------------
 
 
+_OVERHEAD_PROBE = """
+import numpy as np
+import bench_simulate as B
+sc = B._scenario({length})
+sim = B.run_throughput(sc, [{n}], {repeats}, {peak})[0]
+ker = B.run_kernel_only(sc, [{n}], {repeats}, {peak})[0]
+_report(simulate_s=sim["best_s"], simulate_times_s=sim["times_s"], kernel_s=ker["best_s"],
+        kernel_times_s=ker["times_s"], simulate_percent=sim["percent_of_peak"],
+        kernel_percent=ker["percent_of_peak"])
+"""
+
+
+def run_overhead(baseline: Path | None, rounds: int, repeats: int, peak: dict, *,
+                 quick: bool = False) -> dict:
+    """``simulate`` against the kernel alone at 100k simulations (``quick``: 1,000 on a short
+    road), in fresh processes, this tree and the baseline's in turn; the best of each tree's
+    rounds is reported."""
+    trees = {"this": None}
+    if baseline is not None:
+        trees["baseline"] = Path(baseline).resolve()
+    code = _OVERHEAD_PROBE.format(repeats=2 if quick else max(repeats, 7),
+                                  peak=peak["peak_gflops"], n=1_000 if quick else 100_000,
+                                  length=QUICK_LENGTH if quick else 250.0)
+    runs = {name: [] for name in trees}
+    for r in range(rounds):
+        for name, tree in trees.items():
+            env = None if tree is None else {"PYTHONPATH": str(tree), "PYTHONSAFEPATH": "1"}
+            got = C.run_probe(code, env=env)
+            runs[name].append(got)
+            print(f"  round {r + 1} {name:>8}: simulate {got['simulate_s'] * 1e3:6.1f} ms "
+                  f"({got['simulate_percent']:.1f} % of peak), kernel alone "
+                  f"{got['kernel_s'] * 1e3:6.1f} ms ({got['kernel_percent']:.1f} %), "
+                  f"simulate / kernel {got['simulate_s'] / got['kernel_s']:.3f}", flush=True)
+    summary = {}
+    for name, rows in runs.items():
+        sim = min(x["simulate_s"] for x in rows)
+        ker = min(x["kernel_s"] for x in rows)
+        best = min(rows, key=lambda x: x["simulate_s"])
+        summary[name] = {"simulate_best_s": sim, "kernel_best_s": ker,
+                         "simulate_over_kernel": sim / ker,
+                         "simulate_percent_of_peak": max(x["simulate_percent"] for x in rows),
+                         "kernel_percent_of_peak": max(x["kernel_percent"] for x in rows),
+                         "best_round": best, "rounds": rows}
+        print(f"  {name:>8} best: simulate {sim * 1e3:.1f} ms "
+              f"({summary[name]['simulate_percent_of_peak']:.1f} % of peak), kernel "
+              f"{ker * 1e3:.1f} ms ({summary[name]['kernel_percent_of_peak']:.1f} %), "
+              f"ratio {sim / ker:.3f}", flush=True)
+    return {"trees": {k: (str(v) if v else "this checkout") for k, v in trees.items()},
+            "summary": summary}
+
+
 def _ratio(x: float) -> str:
     return f"{x:,.0f}×" if x >= 100 else f"{x:.3g}×"
 
@@ -507,7 +565,14 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--repeats", type=int, default=3, help="steady-state repeats (min is kept)")
     p.add_argument("--lsim-sims", type=int, default=None, help="lsim runs to time (default 6)")
     p.add_argument("--numpy-batch", type=int, default=None, help="numpy loop batch (1,000)")
-    p.add_argument("--out", type=Path, default=C.RESULTS_DIR / "simulate.json")
+    p.add_argument("--overhead", action="store_true",
+                   help="only simulate against the kernel alone at 100k (see the docstring)")
+    p.add_argument("--baseline", type=Path, default=None, metavar="DIR",
+                   help="with --overhead: another checkout measured in turn with this one")
+    p.add_argument("--rounds", type=int, default=3, help="with --overhead: rounds per tree")
+    p.add_argument("--out", type=Path, default=None,
+                   help="JSON to write (default results/simulate.json, with --overhead "
+                        "results/simulate_overhead.json)")
     return p.parse_args(argv)
 
 
@@ -522,6 +587,18 @@ def main(argv=None) -> dict:
         from qcm_jax import distributed
 
         distributed.use_cpu_devices(args.devices)  # before JAX's first computation
+    if args.overhead:
+        info = C.machine_info()
+        peak = C.cpu_peak(info, None if args.quick else C.measure_fma_peak(info))
+        print(C.describe_peak(info, peak), flush=True)
+        res = {"benchmark": "simulate_overhead", "machine": info, "peak": peak,
+               "command": " ".join(["python", "benchmarks/bench_simulate.py",
+                                    *(argv if argv is not None else sys.argv[1:])]),
+               **run_overhead(args.baseline, args.rounds, args.repeats, peak,
+                              quick=args.quick)}
+        C.write_json(args.out or C.RESULTS_DIR / "simulate_overhead.json", res)
+        return res
+    args.out = args.out or C.RESULTS_DIR / "simulate.json"
     quick = args.quick
     length = QUICK_LENGTH if quick else 250.0
     sc = _scenario(length)

@@ -191,7 +191,8 @@ def _blocked_pack(vehicle, k_s, b_s, dt, *, hold, comfort, dtype) -> np.ndarray:
 def _start_pack(vehicle, k_s, b_s, dt, *, hold, comfort, dtype):
     """:func:`_blocked_pack` dispatched: every block is started (JAX runs them
     asynchronously) before any is read, so the host can go on (synthesize roads, trace the
-    kernel) while the exponentials run. Returns ``wait()``, which gives ``(K, n)``.
+    kernel) while the exponentials run. Returns ``wait(width=n)``, which gives
+    ``(K, max(n, width))``.
 
     The lanes are padded once to whole blocks with copies of the last (every block a view of
     the same host arrays); the last block's padding is computed and dropped.
@@ -211,11 +212,13 @@ def _start_pack(vehicle, k_s, b_s, dt, *, hold, comfort, dtype):
                            comfort=comfort, dtype=dtype)
              for b0 in range(0, padded, COEF_BLOCK)]
 
-    def wait() -> np.ndarray:
-        out = np.empty((parts[0].shape[0], padded), parts[0].dtype)
+    def wait(width: int = n) -> np.ndarray:
+        """``(K, max(n, width))``: columns past n are copies of the last (never read)."""
+        out = np.empty((parts[0].shape[0], max(padded, width)), parts[0].dtype)
         for b, part in enumerate(parts):
             out[:, b * COEF_BLOCK : (b + 1) * COEF_BLOCK] = np.asarray(part)
-        return out[:, :n]
+        out[:, n:] = out[:, n - 1 : n]
+        return out[:, : max(n, width)]
 
     return wait
 
@@ -235,19 +238,13 @@ def _blocked_run(vehicle, k_s, b_s, road_of, roads, sizes, dt, *, hold, comfort,
     is one compiled program whatever its number of distinct systems.
     """
     if pack is None:
-        pack = _blocked_pack(vehicle, k_s, b_s, dt, hold=hold, comfort=comfort, dtype=dtype)
-        pack = _pad_columns(pack, max(pack.shape[1], len(index)))
+        pack = _start_pack(vehicle, k_s, b_s, dt, hold=hold, comfort=comfort,
+                           dtype=dtype)(len(index))
     index = np.asarray(index, np.int32)
     if stats is not None:
         return stats(pack, road_of, index, roads, sizes)
     return _stats_program(pack, roads, road_of, sizes, index, comfort=comfort, dtype=dtype,
                           kernel=kernel, unroll=unroll)
-
-
-def _pad_columns(pack: np.ndarray, width: int) -> np.ndarray:
-    """``pack (K, n)`` with copies of its last column up to ``width`` columns."""
-    extra = width - pack.shape[1]
-    return np.pad(pack, ((0, 0), (0, extra)), mode="edge") if extra > 0 else pack
 
 
 def _systems_width(n: int) -> int:
@@ -675,8 +672,7 @@ def _chunked(run, scenario: Scenario, k_s, b_s, seeds, dtype, max_batch: int, on
             got = run(vehicle, k_s[uniq], b_s[uniq], road_of, table, sizes, dt, index=index)
         else:
             if pack_all is None:
-                pack_all = pending()
-                pack_all = _pad_columns(pack_all, _systems_width(pack_all.shape[1]))
+                pack_all = pending(_systems_width(n_designs))
                 pack_all = pack_all if mesh is not None else jax.device_put(pack_all)
             got = run(None, None, None, road_of, table, sizes, dt, pack=pack_all, index=design)
         for o, f in zip(out, distributed.to_host(got)):

@@ -112,6 +112,20 @@ def test_foh_matrices_match_scipy_cont2discrete():
     np.testing.assert_allclose((ad[0] @ b1[0] + b0[0])[:, None], bd_ref, rtol=1e-9, atol=1e-14)
 
 
+def test_bench_simulate_overhead_quick(tmp_path):
+    # simulate against the kernel alone, this tree beside a baseline (here the same tree)
+    bench = _load("bench_simulate")
+    out = tmp_path / "overhead.json"
+    bench.main(["--overhead", "--quick", "--rounds", "1", "--baseline",
+                str(Path(bench.__file__).resolve().parents[1]), "--out", str(out)])
+    data = json.loads(out.read_text())
+    assert set(data["summary"]) == {"this", "baseline"}
+    for row in data["summary"].values():
+        assert row["simulate_best_s"] > 0 and row["kernel_best_s"] > 0
+        assert row["simulate_over_kernel"] == row["simulate_best_s"] / row["kernel_best_s"]
+        assert len(row["rounds"]) == 1
+
+
 @pytest.mark.slow  # > 15 s; covered in CI by the cheaper tests beside it
 def test_bench_simulate_quick(tmp_path):
     bench = _load("bench_simulate")
