@@ -179,7 +179,8 @@ def test_bench_distributed_quick(tmp_path):
 
 @pytest.mark.slow
 def test_bench_reproduce_quick(tmp_path):
-    result = _load("bench_reproduce").main(["--quick", "--no-stages", "--out", str(tmp_path / "r.json")])
+    result = _load("bench_reproduce").main(["--quick", "--no-stages", "--out",
+                                            str(tmp_path / "r.json")])
     assert result
 
 
