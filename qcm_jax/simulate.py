@@ -247,10 +247,12 @@ def _blocked_run(vehicle, k_s, b_s, road_of, roads, sizes, dt, *, hold, comfort,
                           kernel=kernel, unroll=unroll)
 
 
-def _systems_width(n: int) -> int:
-    """Columns a run's shared coefficient table is padded to: a power of two from
-    :data:`MIN_LANES` (one compiled chunk program per power, not per number of designs)."""
-    return max(MIN_LANES, _next_pow2(n))
+def _systems_width(n: int, lanes: int) -> int:
+    """Columns a run's shared table of ``n`` designs is padded to, in chunks of ``lanes``:
+    the lanes where they hold every design (a chunk's shape, as when each chunk had its own
+    table), else a power of two (one compiled chunk program per power, not per number of
+    designs)."""
+    return lanes if n <= lanes else _next_pow2(n)
 
 
 def simulate_lanes(scenario: Scenario, k_s, b_s, roads, *, n_settle: int = 0,
@@ -650,7 +652,7 @@ def _chunked(run, scenario: Scenario, k_s, b_s, seeds, dtype, max_batch: int, on
     out = [np.empty(total, dtype) for _ in Metrics._fields[:-1]] + [np.empty(total, np.int32)]
     table_key, table = None, None
     pack_all = pending = None
-    if plan.chunks > 1 and n_designs <= MAX_SHARED_DESIGNS:  # every chunk's designs, once
+    if n_designs <= MAX_SHARED_DESIGNS:  # every chunk's designs, once
         # started now, read once the first chunk's roads are made (they overlap); on the
         # device once, and every chunk's lanes read their design's column there
         pending = _start_pack(_lanes_vehicle(scenario.vehicle, (n_designs,), dtype, xp=np),
@@ -672,7 +674,7 @@ def _chunked(run, scenario: Scenario, k_s, b_s, seeds, dtype, max_batch: int, on
             got = run(vehicle, k_s[uniq], b_s[uniq], road_of, table, sizes, dt, index=index)
         else:
             if pack_all is None:
-                pack_all = pending(_systems_width(n_designs))
+                pack_all = pending(_systems_width(n_designs, plan.lanes))
                 pack_all = pack_all if mesh is not None else jax.device_put(pack_all)
             got = run(None, None, None, road_of, table, sizes, dt, pack=pack_all, index=design)
         for o, f in zip(out, distributed.to_host(got)):

@@ -173,6 +173,22 @@ def test_a_simulation_never_depends_on_its_batch(n_designs, max_batch):
         np.testing.assert_array_equal(getattr(got, name), getattr(ref, name)[[2, 0]][:, pick])
 
 
+@pytest.mark.parametrize("max_batch", [None, 32])
+def test_per_chunk_coefficients_equal_the_shared_table(monkeypatch, max_batch):
+    # Past MAX_SHARED_DESIGNS designs each chunk discretizes only its own designs (and its
+    # lanes index that smaller table): the same numbers as the run's one shared table.
+    import importlib
+
+    driver = importlib.import_module("qcm_jax.simulate")
+    k_s, b_s = DESIGNS
+    seeds = [3, 0, 7]
+    shared = simulate(PAPER, k_s, b_s, seeds, max_batch=max_batch)
+    monkeypatch.setattr(driver, "MAX_SHARED_DESIGNS", 1)
+    per_chunk = simulate(PAPER, k_s, b_s, seeds, max_batch=max_batch)
+    for a, b in zip(shared, per_chunk):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_second_call_does_not_recompile():
     k_s, b_s = DESIGNS
     simulate(PAPER, k_s, b_s, [0, 1])
