@@ -30,9 +30,10 @@ last measured sample it keeps its last slope (u_{k+1} = 2u_k − u_{k−1}). F_d
 c_p/(2dt)·(u_{k+1} − u_{k−1}); with c_p = 0 that is an exact zero and the native kernel skips it.
 
 On a CPU the same recurrence normally runs as the compiled custom call of :mod:`qcm_jax.native`
-(``_native_packed``: state in registers, a thread per core, ~6× faster), which performs
+(``_packed_statistics``: state in registers, a thread per core, ~6× faster), which performs
 these operations in this order and so gives bit-identical results; the scan
-(:func:`_scan_statistics`) runs on other backends, without a C++ compiler, and for derivatives.
+(:func:`_scan_statistics`) runs on other backends and without a C++ compiler, and both
+kernels take their derivatives from one rule (the scan in checkpointed blocks).
 
 :mod:`qcm_jax.simulate` is the driver around these functions (lanes, chunks, roads,
 compiled programs); nothing here touches the host.
@@ -307,17 +308,12 @@ def lane_statistics(pack, roads, road_of, sizes, system=None, *, comfort: str = 
     mask, damper_mask = _c_masks(comfort)
     roads = jnp.asarray(roads).astype(dtype)
     sizes = lax.optimization_barrier(jnp.asarray(sizes, jnp.int32))  # a count, never a constant
-    if native.resolve(kernel) == "native":
-        system = (jnp.arange(pack.shape[1], dtype=jnp.int32) if system is None
-                  else jnp.asarray(system, jnp.int32))
-        stats = _native_packed(pack, roads, road_of, sizes, system,
-                               (n_states, n_outputs, mask, damper_mask))
-        sums, (fmax, lift, tmax) = tuple(stats[:n_outputs]), stats[n_outputs:]
-    else:
-        coef, f_static = _unpack(pack if system is None else pack[:, system], n_states,
-                                 n_outputs, mask)
-        sums, fmax, lift, tmax = _scan_statistics(coef, f_static, roads, road_of, sizes, unroll,
-                                                  damper_mask)
+    system = (jnp.arange(pack.shape[1], dtype=jnp.int32) if system is None
+              else jnp.asarray(system, jnp.int32))
+    stats = _packed_statistics(pack, roads, road_of, sizes, system,
+                               (n_states, n_outputs, mask, damper_mask, native.resolve(kernel),
+                                unroll))
+    sums, (fmax, lift, tmax) = tuple(stats[:n_outputs]), stats[n_outputs:]
     # A count per lane behind a barrier: XLA divides by a broadcast scalar as a multiplication
     # by its reciprocal, in some programs and not others; this is an IEEE division everywhere.
     count = lax.optimization_barrier(
@@ -454,7 +450,11 @@ def _scan_statistics(coef: _Coefficients, f_static, roads, road_of, sizes, unrol
         init = (xi0, ((zeros, zeros, zeros), zeros, zeros, zeros))
         return run(step, init, lookahead=False)[1]
 
-    if not damper_mask:
+    if not damper_mask or block:
+        # The derivative's scan (block > 0) always runs the damped recurrence: for undamped
+        # lanes its extra terms are exact zeros (the same values), and a lax.cond on a
+        # predicate that jax.vmap maps cannot be transposed inside a custom_jvp rule in this
+        # JAX (jax.grad of a vmapped simulate failed: "Transpose rule ... stop_gradient").
         return damped()
     terms = [coef.dv] + [c for m, row in enumerate(coef.c) for j, c in enumerate(row)
                          if damper_mask >> (m * n + j) & 1]
@@ -497,18 +497,31 @@ def _unpack(pack, n: int, m: int, mask: int):
 
 
 @partial(jax.custom_jvp, nondiff_argnums=(5,))
-def _native_packed(pack, roads, road_of, sizes, system, static):
-    n, m, mask, damper_mask = static
-    return native.recurrence(pack, roads, road_of, sizes, system, n_states=n, n_outputs=m,
-                             c_mask=mask, damper_mask=damper_mask)
+def _packed_statistics(pack, roads, road_of, sizes, system, static):
+    """The statistics ``(m + 3, n_lanes)`` of the packed lanes by either kernel
+    (``static = (n, m, c_mask, damper_mask, kernel, unroll)``); their derivatives always by
+    the rule below. Under jax.vmap the mapped axis comes first (:func:`_mapped_first`)."""
+    n, m, mask, damper_mask, kernel, unroll = static
+    if kernel == "native":
+        return _mapped_first(native.recurrence(pack, roads, road_of, sizes, system,
+                                               n_states=n, n_outputs=m, c_mask=mask,
+                                               damper_mask=damper_mask))
+    coef, f_static = _unpack(pack[:, system], n, m, mask)
+    sums, fmax, lift, tmax = _scan_statistics(coef, f_static, roads, road_of, sizes, unroll,
+                                              damper_mask)
+    return _mapped_first(jnp.stack([*sums, fmax, lift, tmax]))
 
 
-@_native_packed.defjvp
-def _native_packed_jvp(static, primals, tangents):
-    """Values and derivatives of the same arithmetic, through the ``lax.scan`` kernel (its
-    values equal the native kernel's bit for bit, so they are not computed a second time).
-    The integer inputs (road rows, step counts, systems) have no derivative."""
-    n, m, mask, damper_mask = static
+@_packed_statistics.defjvp
+def _packed_statistics_jvp(static, primals, tangents):
+    """Values and derivatives of the same arithmetic, through the ``lax.scan`` kernel in
+    checkpointed blocks, damped recurrence (its values equal either kernel's bit for bit, so
+    they are not computed a second time). One rule for both kernels: the derivative with
+    respect to a tyre damper at c_p = 0 is that of the damped terms (the forward pass's
+    ``lax.cond`` takes the undamped recurrence there, whose derivative lacks them: d/dc_p of
+    the paper's car was 0.15 % off). The integer inputs (road rows, step counts, systems)
+    have no derivative."""
+    n, m, mask, damper_mask, _, _ = static
     pack, roads, road_of, sizes, system = primals
 
     def scan(pack, roads):
@@ -517,4 +530,15 @@ def _native_packed_jvp(static, primals, tangents):
                                                   damper_mask=damper_mask, block=GRAD_BLOCK)
         return jnp.stack([*sums, fmax, lift, tmax])
 
-    return jax.jvp(scan, (pack, roads), tangents[:2])
+    return tuple(_mapped_first(x) for x in jax.jvp(scan, (pack, roads), tangents[:2]))
+
+
+def _mapped_first(x):
+    """``x`` itself; under ``jax.vmap`` with its mapped axis moved to the front (the flat
+    reshape and back are not no-ops, so their batching rule runs): the same numbers.
+
+    JAX takes a custom_jvp rule's batched outputs to be mapped on the axis the batched
+    primal's are, whatever axis the rule's own arithmetic left them on (jax.grad of a
+    vmapped simulate failed with a shape error: the rule's on axis 1, the native call's on
+    0). Both put on axis 0, they agree."""
+    return x.reshape(-1).reshape(x.shape)

@@ -469,12 +469,17 @@ def _simulate_traced(scenario, k_s, b_s, seeds, *, method, dtype, kernel, unroll
     k_s = jnp.atleast_1d(jnp.asarray(k_s, dtype))
     b_s = jnp.atleast_1d(jnp.asarray(b_s, dtype))
     # The traced program holds every seed's road at once (no chunks under a transformation),
-    # and a derivative holds values or tangents for every simulation and step.
-    limits.check_simulation(scenario, len(seeds), int(k_s.shape[0]), roads_at_once=len(seeds),
+    # and a derivative holds values or tangents for every simulation and step; a jax.vmap
+    # around the call runs all its members at once (the roads too where the road is mapped).
+    members = _vmap_members((scenario, k_s, b_s))
+    limits.check_simulation(scenario, len(seeds), members * int(k_s.shape[0]),
+                            roads_at_once=len(seeds) * _vmap_members(scenario.road),
                             method=method)
-    modes = {type(x).__name__ for x in jax.tree_util.tree_leaves((scenario, k_s, b_s))}
+    modes = set()
+    for leaf in jax.tree_util.tree_leaves((scenario, k_s, b_s)):
+        modes |= _tracer_kinds(leaf)
     if method == "time" and modes & {"LinearizeTracer", "JVPTracer"}:
-        limits.check_derivative(len(seeds) * int(k_s.shape[0]), n_inputs(scenario),
+        limits.check_derivative(members * len(seeds) * int(k_s.shape[0]), n_inputs(scenario),
                                 reverse="LinearizeTracer" in modes, itemsize=dtype.itemsize)
     leaves, rest = jax.tree_util.tree_flatten(scenario._replace(vehicle=None))
     traced = tuple(isinstance(x, jax.core.Tracer) for x in leaves)
@@ -482,6 +487,45 @@ def _simulate_traced(scenario, k_s, b_s, seeds, *, method, dtype, kernel, unroll
     return _traced_program(scenario.vehicle, [x for x, t in zip(leaves, traced) if t], k_s, b_s,
                            rest=rest, static=static, seeds=seeds, method=method, dtype=dtype,
                            kernel=kernel, unroll=unroll)
+
+
+def _inner(x):
+    """The value a tracer wraps (a vmap's batched value, a derivative's primal), or None."""
+    for name in ("val", "primal"):
+        if hasattr(x, name):
+            return getattr(x, name)
+    return None
+
+
+def _tracer_kinds(x) -> set:
+    """Names of the tracer types wrapped in ``x``, outermost first (``{"BatchTracer",
+    "LinearizeTracer"}`` for ``jax.vmap`` of ``jax.grad`` or ``jax.grad`` of ``jax.vmap``)."""
+    kinds = set()
+    while isinstance(x, jax.core.Tracer):
+        kinds.add(type(x).__name__)
+        x = _inner(x)
+    return kinds
+
+
+def _vmap_members(tree) -> int:
+    """How many members the ``jax.vmap`` transformations around this call map over (nested
+    ones multiply, and a vmap over a derivative's tangents, as ``jax.jacfwd``'s, multiplies
+    too: each direction carries a tangent of every simulation), seen through the leaves of
+    ``tree``; 1 outside any vmap. Each member is a simulation of its own held at once.
+    (Inside a ``jax.jit`` that a vmap wraps, the members are not visible: 1.)"""
+    return max([1] + [_members(leaf) for leaf in jax.tree_util.tree_leaves(tree)])
+
+
+def _members(x) -> int:
+    n = 1
+    while isinstance(x, jax.core.Tracer):
+        dim = getattr(x, "batch_dim", None)
+        inner = _inner(x)
+        if isinstance(dim, int) and inner is not None:
+            n *= int(np.shape(inner)[dim])
+        n *= _members(getattr(x, "tangent", None))
+        x = inner
+    return n
 
 
 class _Static:

@@ -215,3 +215,26 @@ def test_traced_seeds_are_refused_with_a_message_that_says_why():
 def test_shape_fixing_parameters_cannot_be_traced():
     with pytest.raises(ValueError, match="speed"):
         jax.grad(lambda v: _loss(SC._replace(speed=v)))(30.0)
+
+
+def test_a_vmapped_derivative_is_sized_with_all_its_members(monkeypatch):
+    # jax.vmap runs all its members at once, so the size checks count them all (they saw one
+    # member): 400 masses × 2 designs × 2 roads of 268 steps under jax.grad need ~1.6 MiB of
+    # derivative, one member ~4 kB; with 1 MB allowed, refused before anything runs, whether
+    # the vmap is outside the grad or inside it.
+    from qcm_jax import limits
+
+    monkeypatch.setattr(limits, "memory_limit", lambda: 2.0**20)
+
+    def loss(m):
+        sc = SC._replace(vehicle=SC.vehicle._replace(sprung_mass=m))
+        return q.simulate(sc, K_S, B_S, SEEDS).acc_rms.sum()
+
+    masses = jnp.full(400, 250.0)
+    with pytest.raises(ValueError, match="reverse-mode .* 1,600 simulations of 268 steps"):
+        jax.vmap(jax.grad(loss))(masses)
+    with pytest.raises(ValueError, match="reverse-mode .* 1,600 simulations"):
+        jax.grad(lambda ms: jax.vmap(loss)(ms).sum())(masses)
+    # jax.jacfwd carries 400 tangent directions of all 1,600 simulations
+    with pytest.raises(ValueError, match=" 640,000 simulations"):
+        jax.jacfwd(jax.vmap(loss))(masses)
