@@ -25,7 +25,8 @@ before the program runs. Any failure (a corrupt or incompatible entry, a full di
 back to tracing and compiling as JAX would; with the cache off (``QCM_JAX_CACHE_DIR=off``,
 ``QCM_JAX_PROGRAMS=off``, or a script that never calls
 :func:`qcm_jax.compilation_cache.enable`), and in a process with several devices, a
-:class:`Program` is ``jax.jit``. Called under a transformation (its arguments tracers), it is ``jax.jit`` too.
+:class:`Program` is ``jax.jit``. Called under a transformation (its arguments tracers), it
+is ``jax.jit`` too.
 """
 
 from __future__ import annotations

@@ -14,8 +14,9 @@ a waviness w; eq. 15 is w = 2, and ``RoadSpec.waviness`` takes any w by
 
     A_i = √Δn · 2^K · 10⁻³ · (n0 / n_i)^(w/2)                           (m)
 
-(the same G_d(n0); at w = 2 the very same arithmetic as eq. 15, bit for bit). ISO 8608's class A has G_d(n0) ≤ 32·10⁻⁶ m³ and every later letter
-is 4× rougher, so K = 3 is the A/B boundary and a class's geometric mean is K = 2.5 + index.
+(the same G_d(n0); at w = 2 the very same arithmetic as eq. 15, bit for bit). ISO 8608's
+class A has G_d(n0) ≤ 32·10⁻⁶ m³ and every later letter is 4× rougher, so K = 3 is the A/B
+boundary and a class's geometric mean is K = 2.5 + index.
 The paper calls K = 2 "A–B", yet its numbers come from eq. 15 with K = 2 (G_d(n0) = 8·10⁻⁶, the
 middle of class A). We keep both: ``k`` reproduces the paper, ``iso_class`` uses the standard.
 

@@ -223,7 +223,8 @@ def design_grid(settings: dict, section: str = "design"):
     if section == "design" and (sec["ks"] or sec["bs"]):
         if not (sec["ks"] and sec["bs"]):
             missing = "bs" if sec["ks"] else "ks"
-            raise ValueError(f"--{missing}: needed together with --{'ks' if missing == 'bs' else 'bs'}")
+            other = "ks" if missing == "bs" else "bs"
+            raise ValueError(f"--{missing}: needed together with --{other}")
         k, b = np.meshgrid(np.asarray(sec["ks"], float), np.asarray(sec["bs"], float),
                            indexing="ij")
         k, b = k.ravel(), b.ravel()

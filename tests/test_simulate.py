@@ -28,7 +28,8 @@ from qcm_jax.simulate import (
 from qcm_jax.vehicle import PAPER_VEHICLE, stiffness_damping
 
 PAPER = Scenario()
-DESIGNS = stiffness_damping(250.0, np.array([0.0, 1.0, 1.2, 2.5, 7.0]), np.array([0.3, 0.12, 0.55, 0.2, 0.9]))
+DESIGNS = stiffness_damping(250.0, np.array([0.0, 1.0, 1.2, 2.5, 7.0]),
+                            np.array([0.3, 0.12, 0.55, 0.2, 0.9]))
 
 
 def _lsim_rms(scenario, k_s, b_s, seed, interp=True, settle=0):

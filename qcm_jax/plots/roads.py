@@ -160,7 +160,8 @@ def plot_road_psd(entries, *, title: str = "") -> Figure:
     handles = [Line2D([], [], color=_color(i), lw=1.5, label=f"{r[0]}") for i, r in enumerate(rows)]
     handles += [
         Line2D(
-            [], [], color="0.2", lw=2.0, ls="--", label=f"model G_d(n0)·(n0/n){_exponent(rows)}, n0 = 0.1 cycles/m"
+            [], [], color="0.2", lw=2.0, ls="--",
+            label=f"model G_d(n0)·(n0/n){_exponent(rows)}, n0 = 0.1 cycles/m"
         ),
         Line2D([], [], color="0.55", lw=0.6, label="ISO 8608 class limits A–H"),
     ]
