@@ -498,8 +498,9 @@ def _inner(x):
 
 
 def _tracer_kinds(x) -> set:
-    """Names of the tracer types wrapped in ``x``, outermost first (``{"BatchTracer",
-    "LinearizeTracer"}`` for ``jax.vmap`` of ``jax.grad`` or ``jax.grad`` of ``jax.vmap``)."""
+    """Names of the tracer types ``x`` is and wraps, whatever their nesting (``{"BatchTracer",
+    "LinearizeTracer"}`` for ``jax.vmap`` of ``jax.grad`` and for ``jax.grad`` of
+    ``jax.vmap``)."""
     kinds = set()
     while isinstance(x, jax.core.Tracer):
         kinds.add(type(x).__name__)
