@@ -589,6 +589,8 @@ def one_dimensional(x):
         (dict(dtype=np.int32), "dtype"),
         (dict(refill_duplicates="yes"), "refill_duplicates"),
         (dict(refill_duplicates=True, eliminate_duplicates=False), "refill_duplicates"),
+        (dict(infeasible_reserve=1.0), "infeasible_reserve"),
+        (dict(snap_extremes="yes"), "snap_extremes"),
     ],
 )
 def test_bad_input_raises_value_error_naming_the_argument(kwargs, name):
@@ -725,3 +727,77 @@ def test_seeds_past_32_bits_are_refused_not_wrapped():
         want = np.asarray(jax.random.key_data(jax.random.key(seed)))
         np.testing.assert_array_equal(_seed_key(seed), want)
         assert _seed_key(seed).dtype == want.dtype
+
+
+# ---------------------------------------------------------------------------------------------
+# Constrained problems under the default: a reserved infeasible share and bound snapping from
+# the first front's extremes (benchmarks/README.md, "OSY: a reserved infeasible share ...")
+# ---------------------------------------------------------------------------------------------
+
+
+def test_reserve_keeps_the_best_infeasible_rows_and_plain_survivors_otherwise():
+    from qcm_jax.nsga2._algorithm import _rank_and_crowd, _reserve_infeasible
+
+    rng = np.random.default_rng(0)
+    f = np.concatenate([rng.random((8, 2)),  # feasible rows 0-7
+                        [[0.0, 0.0], [10.0, 10.0], [11.0, 11.0], [5.0, 5.0]]]).astype(np.float32)
+    # Infeasible rows 8-11: in (f, violation) rows 8, 9 and 11 are non-dominated (row 10 is
+    # dominated by 9); 8 and 9 are that front's extremes (+inf crowding), 11 is interior.
+    # By violation alone (plain survival) 9, 10 would come first, then 11, then 8.
+    violation = np.array([0.0] * 8 + [5.0, 0.1, 0.2, 3.0], np.float32)
+    excluded = np.zeros(12, bool)
+    eligible = ~excluded
+    tie_bits = rng.integers(0, 2**32, 12, dtype=np.uint32)
+
+    @jax.jit
+    def run(f, violation):
+        rank, crowding = _rank_and_crowd(f, violation, excluded, 6, True)
+        plain = nsga2.survivors(rank, crowding, 12, None, eligible, tie_bits, max_rank=12)
+        keep = _reserve_infeasible(plain[:6], f, violation, rank, crowding, eligible,
+                                   tie_bits, 2)
+        return rank, plain, keep
+
+    rank, plain, keep = (np.asarray(a) for a in run(f, violation))
+    expected = {8, 9} | set([i for i in plain if i not in (8, 9)][:4])
+    assert set(keep.tolist()) == expected
+    assert 8 in keep and 10 not in keep and 11 not in keep  # not the by-violation choice
+    assert np.all(np.diff(rank[keep]) >= 0)  # survivors in rank order, as plain survival's
+    # Without infeasible rows the reserve changes nothing.
+    rank, plain, keep = (np.asarray(a) for a in run(f, np.zeros(12, np.float32)))
+    np.testing.assert_array_equal(keep, plain[:6])
+
+
+OSY = problems.SUITE["osy"]
+
+
+def osy_run(seed, **kw):
+    return nsga2.minimize(OSY.objective, OSY.lower, OSY.upper, pop_size=100,
+                          n_generations=OSY.n_generations, seed=seed,
+                          constraints=OSY.constraints, **kw)
+
+
+@pytest.mark.parametrize("seed, old_min_f1", [(59, -240.58), (129, -147.98)])
+def test_default_reaches_the_end_of_the_osy_front(seed, old_min_f1, x64_off):
+    # Seed 59's front stopped at the CD/BC junction, seed 129's had nothing beyond x1 = 0
+    # (HV 0.94 and 0.54 of pymoo's mean) without the reserve and the snapping; OSY's front
+    # ends at f1 = -274 (x = (5, 1, 5, 0, 5, 0)). x64 off, as the benchmark ran (x64 changes
+    # the random stream, so other seeds fail then).
+    assert osy_run(seed).f[:, 0].min() < -270.0
+    old = osy_run(seed, infeasible_reserve=0.0, snap_extremes=False)
+    assert old.f[:, 0].min() == pytest.approx(old_min_f1, abs=0.01)
+
+
+def test_constrained_default_resumes_bit_identically(tmp_path):
+    full = osy_run(7)
+    path = tmp_path / "checkpoint.npz"
+
+    def save_and_stop(generation, state):
+        if generation == 40:
+            np.savez(path, **nsga2.state_to_arrays(state))
+            return True
+        return False
+
+    osy_run(7, callback=save_and_stop)
+    with np.load(path) as arrays:
+        saved = nsga2.state_from_arrays(arrays)
+    assert_results_equal(full, osy_run(7, state=saved))

@@ -25,7 +25,7 @@ from ._indicators import indicators_of_sorted_pairs, spread
 from ._order import lexsort, pair_order, subset_order
 from ._random import THREEFRY_UNROLLED
 from ._selection import duplicate_rows, mating_pairs, survivors, tournament_from_bits
-from ._sorting import constrained_rank
+from ._sorting import constrained_rank, nondominated_rank
 from ._variation import (
     gaussian_from_bits,
     gaussian_noise,
@@ -61,6 +61,19 @@ DEFAULT_MUTATION = "mixed"
 # held-out DTLZ1 seed at 90.6 %.
 MIXED_GAUSSIAN_SHARE_BITS = 0b11
 MIXED_SPREAD = 2.0
+# Constrained problems, "mixed" only (benchmarks/README.md, "OSY: a reserved infeasible share
+# and bound snapping from the front's extremes"). Feasibility-first survival lost a region of
+# OSY's front for good in 7 of 1,000 seeds (the infeasible points near x1 = 5 of the first
+# generations all died before one became feasible), and in 58 of 1,000 the front stopped short
+# of its end, which lies on variable bounds that PM and the Gaussian approach only
+# geometrically. So a tenth of the survivors are kept for the best infeasible rows (Ray et
+# al.'s IDEA: Pareto fronts of (f, violation), then crowding), and a mutated variable of a
+# child of the first front's extremes lands on the bound it moved toward with probability 1/4
+# (two spare low bits of its mutation word). OSY, seeds 0-999: 54 -> 4 seeds below 97 % of
+# pymoo's mean. Snapping is not used without constraints: on DTLZ1 (seeds 0-199) it left 3
+# seeds on a local front (the default without it: none; the default's seeds 200-599: 3).
+MIXED_INFEASIBLE_RESERVE = 0.1
+MIXED_EXTREME_SNAP_BITS = 0b11
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,6 +104,13 @@ class Options:
             operators, so that mode is pymoo's algorithm), off for the others (their suite
             results do not need it, and it costs ~15-20 % of a pop-100 generation). Needs
             eliminate_duplicates.
+        infeasible_reserve: with constraints and plain survival, the fraction of the
+            survivors reserved for the best infeasible rows (`_reserve_infeasible`); None:
+            MIXED_INFEASIBLE_RESERVE for "mixed", 0 for the others (so "polynomial" stays
+            pymoo's algorithm).
+        snap_extremes: with constraints, a mutated variable of a child of an extreme of the
+            first front lands on the bound it moved toward with probability 1/4
+            (`_snap_extremes`); None: on for "mixed", off for the others.
     """
 
     mutation: str = DEFAULT_MUTATION
@@ -103,6 +123,22 @@ class Options:
     sigma_init: float = 0.1
     eliminate_duplicates: bool = True
     refill_duplicates: bool | None = None
+    infeasible_reserve: float | None = None
+    snap_extremes: bool | None = None
+
+    @property
+    def reserve_fraction(self) -> float:
+        """`infeasible_reserve` resolved."""
+        if self.infeasible_reserve is None:
+            return MIXED_INFEASIBLE_RESERVE if self.mutation == "mixed" else 0.0
+        return float(self.infeasible_reserve)
+
+    @property
+    def snaps(self) -> bool:
+        """`snap_extremes` resolved."""
+        if self.snap_extremes is None:
+            return self.mutation == "mixed"
+        return bool(self.snap_extremes)
 
     @property
     def refills(self) -> bool:
@@ -303,7 +339,35 @@ def _draws(keys, pop_size, n_var, options) -> _Draws:
     return _Draws(keys[0], keys[3], bits, noise)
 
 
-def _breed(state, bits, noise, key_sigma, options):
+def _snap_extremes(state, mate_1, mate_2, bits_mutate, crossed, polynomial, gaussian,
+                   noise, prob_var):
+    """Bound snapping for the children of the first front's extremes (constrained problems).
+
+    A variable that PM or the Gaussian mutates, in a child whose own parent (row k's parent of
+    mating k mod N/2) is an extreme of the first front (+inf crowding), lands on the bound it
+    moved toward (PM: its direction draw; the Gaussian: the noise's sign) when the two low
+    bits of its mutation word are set (probability 1/4; `uniform_from_bits` reads bits 8-31).
+
+    Why: OSY's front ends on bounds (x3 = 5 at x5 = 1, then x5 = 5), which PM approaches only
+    geometrically; only the f1-extreme's own children extend it there, so without this the
+    front stopped at the CD/BC junction in 58 of 1,000 seeds (snapping every mutated
+    variable with probability 1/16 removed those but lost DTLZ1 seeds; from the extremes
+    only, OSY loses 4 in 1,000, benchmarks/README.md).
+
+    Returns:
+        (polynomial, gaussian), snapped.
+    """
+    extreme = (state.rank == jnp.min(state.rank)) & jnp.isinf(state.crowding)
+    own = jnp.concatenate([mate_1, mate_2])
+    mask = jnp.uint32(MIXED_EXTREME_SNAP_BITS)
+    r = uniform_from_bits(bits_mutate, crossed.dtype)
+    hit = (r < prob_var) & ((bits_mutate & mask) == mask) & extreme[own][:, None]
+    snapped_pm = jnp.where(r / prob_var <= 0.5, state.lower, state.upper)
+    snapped_gaussian = jnp.where(noise < 0, state.lower, state.upper)
+    return (jnp.where(hit, snapped_pm, polynomial), jnp.where(hit, snapped_gaussian, gaussian))
+
+
+def _breed(state, bits, noise, key_sigma, options, constrained=False):
     """N offspring of the population: tournaments, SBX, mutation (pymoo's Mating._do).
 
     Args:
@@ -311,6 +375,7 @@ def _breed(state, bits, noise, key_sigma, options):
         bits: the batch's uint32 words, `_breeding_bit_sizes` of them.
         noise: (N, n_var) N(0, 1) for the Gaussian mutations (unused by PM).
         key_sigma: PRNG key of the self-adaptive steps.
+        constrained: the problem has constraints (`_snap_extremes` applies only then).
 
     Returns:
         (children (N, n_var), their Gaussian steps (N,), the mutation words (N, n_var) uint32,
@@ -365,6 +430,10 @@ def _breed(state, bits, noise, key_sigma, options):
             noise, bits_mutate, crossed, sigma_mutation, state.lower, state.upper,
             prob_var=options.mutation_prob, scale=scale,
         )
+    if constrained and options.snaps and options.mutation == "mixed":
+        prob_var = min(0.5, 1.0 / n_var) if options.mutation_prob is None else options.mutation_prob
+        polynomial, gaussian = _snap_extremes(state, mate_1, mate_2, bits_mutate, crossed,
+                                              polynomial, gaussian, noise, prob_var)
     if options.mutation == "polynomial":
         children = polynomial
     elif options.mutation == "mixed":
@@ -419,6 +488,51 @@ def _refill(x, children, sigma_children, spares, sigma_spares):
     return candidates[source], sigma_candidates[source], flags
 
 
+def _reserve_infeasible(keep, f, violation, rank, crowding, eligible, tie_bits, n_reserve):
+    """Plain survival with up to `n_reserve` places kept for infeasible rows (IDEA-like).
+
+    Ray, Singh, Isaacs & Smith's infeasibility driven EA keeps a share of the population for
+    the best infeasible solutions, ranked by non-domination on the objectives and the
+    violation. Here: the infeasible eligible rows are ranked by Pareto fronts of (f,
+    violation), then by crowding in that space, then by `tie_bits`; the first `n_reserve` of
+    them survive, and the other places go to the rows that survival would keep (`keep`'s
+    order: rank, crowding, ties) leaving out those: feasible rows first, then infeasible ones
+    by violation. The survivors are returned in that order (ranks ascending). So up to
+    n_reserve of the N survivors may be infeasible however many feasible rows there are, and
+    the final front holds at most N - n_reserve points while that many infeasible rows exist
+    (the suite's SRN and BNH lose ~0.1 % of their hypervolume to that). Cost: a dominance
+    matrix of the 2N rows per generation, OSY at pop 100 0.2 -> 0.33 ms a generation.
+
+    Why: on OSY feasibility-first survival killed every infeasible point near x1 = 5 in the
+    first generations (all of them violate x1 + x2 <= 6 by >= 0.19) before one became
+    feasible, and the front then lacked everything beyond f1 = -148: 7 of 1,000 seeds at
+    0.54 of pymoo's mean hypervolume (pymoo: 3 of 200). With the reserve: 2 of 1,000, and
+    0 with `_snap_extremes` (benchmarks/README.md).
+
+    Args:
+        keep: (N,) plain survival's indices (`survivors`), only its length is used.
+        f: (2N, M) objectives; violation, rank, crowding, eligible, tie_bits: (2N,).
+        n_reserve: places for infeasible rows (static).
+
+    Returns:
+        (N,) int32 indices of the survivors.
+    """
+    n_all, n_survive = f.shape[0], keep.shape[0]
+    infeasible = eligible & (violation > 0)
+    fv = jnp.concatenate([f, violation[:, None]], axis=1)
+    sub = nondominated_rank(fv, active=infeasible, n_stop=n_reserve, method="matrix")
+    crowd_sub = crowding_distance(fv, sub, max_rank=n_all)
+    order_inf = lexsort((tie_bits, -crowd_sub, sub, (~infeasible).astype(jnp.int32)))
+    reserved = jnp.zeros(n_all, bool).at[order_inf[:n_reserve]].set(True) & infeasible
+    n_reserved = jnp.sum(reserved, dtype=jnp.int32)
+    normal = lexsort((tie_bits, -crowding, rank))
+    other_sorted = ~reserved[normal]
+    take_sorted = other_sorted & (jnp.cumsum(other_sorted) <= n_survive - n_reserved)
+    chosen = reserved | jnp.zeros(n_all, bool).at[normal].set(take_sorted)
+    order = lexsort((tie_bits, -crowding, rank, (~chosen).astype(jnp.int32)))
+    return order[:n_survive].astype(jnp.int32)
+
+
 def _step(state, args, draws: _Draws, *, objective, constraints, options):
     """One generation, with its randomness `draws` drawn ahead (see `_chunk_draws`)."""
     pop_size, n_var = state.x.shape
@@ -428,7 +542,7 @@ def _step(state, args, draws: _Draws, *, objective, constraints, options):
     bits_ties = draws.bits[n_batch:n_batch + 2 * pop_size]
     noise_first = draws.noise[:pop_size] if draws.noise.size else draws.noise
     children, sigma_children, bits_mutate = _breed(
-        state, bits_first, noise_first, key_sigma, options
+        state, bits_first, noise_first, key_sigma, options, constraints is not None
     )
     # Generation -1 -> 0 (inside `init`): the "offspring" are the uniform initial sample and
     # the placeholder parents (NaN objectives) all lose the survival.
@@ -448,6 +562,7 @@ def _step(state, args, draws: _Draws, *, objective, constraints, options):
             draws.noise[pop_size:] if draws.noise.size else draws.noise,
             jax.random.fold_in(key_sigma, 1),
             options,
+            constraints is not None,
         )
         # In generation 0 the spares are a second sample (pymoo re-samples duplicates too).
         spares, sigma_spares = or_sample(spares, sigma_spares, bits_mutate_spares)
@@ -483,6 +598,10 @@ def _step(state, args, draws: _Draws, *, objective, constraints, options):
     eligible = ~excluded & all_columns(jnp.isfinite(f_all)) & ~jnp.isnan(violation_all)
     keep = survivors(rank, crowding, pop_size, options.pareto_fraction, eligible, bits_ties,
                      max_rank=2 * pop_size)
+    n_reserve = int(options.reserve_fraction * pop_size)
+    if constraints is not None and not controlled and n_reserve > 0:
+        keep = _reserve_infeasible(keep, f_all, violation_all, rank, crowding, eligible,
+                                   bits_ties, n_reserve)
 
     sigma = sigma_all[keep]
     if options.mutation == "gaussian_one_fifth":

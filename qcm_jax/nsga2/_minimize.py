@@ -118,6 +118,7 @@ def _check_output(name, shape_dtype, pop_size, what):
 def _validate(
     objective, lower, upper, pop_size, n_generations, seed, constraints, mutation,
     pareto_fraction, ref_point, callback, args, dtype, refill_duplicates, eliminate_duplicates,
+    infeasible_reserve=None, snap_extremes=None,
 ):
     try:
         dtype = np.dtype(dtype)
@@ -144,6 +145,14 @@ def _validate(
         raise ValueError(
             f"refill_duplicates must be None, True or False, got {refill_duplicates!r}"
         )
+    if infeasible_reserve is not None and not (
+        isinstance(infeasible_reserve, (int, float)) and 0.0 <= infeasible_reserve < 1.0
+    ):
+        raise ValueError(
+            f"infeasible_reserve must be None or in [0, 1), got {infeasible_reserve!r}"
+        )
+    if snap_extremes not in (None, True, False):
+        raise ValueError(f"snap_extremes must be None, True or False, got {snap_extremes!r}")
     if refill_duplicates and not eliminate_duplicates:
         raise ValueError("refill_duplicates=True needs eliminate_duplicates=True, got False")
     if mutation not in MUTATIONS:
@@ -236,6 +245,8 @@ def minimize(
     eliminate_duplicates: bool = True,
     dtype: Any = jnp.float32,
     refill_duplicates: bool | None = None,
+    infeasible_reserve: float | None = None,
+    snap_extremes: bool | None = None,
 ) -> Result:
     """Minimize several objectives over a box with NSGA-II (Deb et al. 2002).
 
@@ -277,6 +288,12 @@ def minimize(
         dtype: float32 (default, whatever jax_enable_x64 says) or float64 (needs x64).
         refill_duplicates: breed again for offspring identical to a parent or an earlier
             offspring, as pymoo does (see `Options`); None: on for "polynomial" only.
+        infeasible_reserve: with constraints (and plain survival), the fraction of the
+            survivors kept for the best infeasible rows, by Pareto fronts of (f, violation)
+            (see `Options`); None: 0.1 for "mixed", 0 for the others.
+        snap_extremes: with constraints, children of the first front's extremes land on a
+            bound with probability 1/4 per mutated variable (see `Options`); None: on for
+            "mixed" only.
 
     Returns:
         `Result(x, f, violation, history, state)`; x, f are the final first front without
@@ -288,7 +305,7 @@ def minimize(
     pop_size, n_generations, seed, lower_np, upper_np, dtype, n_obj = _validate(
         objective, lower, upper, pop_size, n_generations, seed, constraints, mutation,
         pareto_fraction, ref_point, callback, args, dtype, refill_duplicates,
-        eliminate_duplicates,
+        eliminate_duplicates, infeasible_reserve, snap_extremes,
     )
     options = Options(
         mutation=mutation,
@@ -301,6 +318,8 @@ def minimize(
         sigma_init=float(sigma_init),
         eliminate_duplicates=bool(eliminate_duplicates),
         refill_duplicates=None if refill_duplicates is None else bool(refill_duplicates),
+        infeasible_reserve=None if infeasible_reserve is None else float(infeasible_reserve),
+        snap_extremes=None if snap_extremes is None else bool(snap_extremes),
     )
     args = tuple(args)
     statics = dict(objective=objective, constraints=constraints, options=options)
