@@ -1,12 +1,12 @@
 """Per-seed hypervolume and min f1 of ours on a suite problem (OSY by default), JSON lines.
 
 python benchmarks/osy_seeds.py MODE FIRST_SEED END_SEED OUT.jsonl [PROBLEM]; MODE: default,
-pm, refill (the default with refill_duplicates=True), old (the default without the infeasible
-reserve and the bound snapping of constrained problems: the default before 2026-12-15 17:30
-UTC) or a mutation name. The variants of benchmarks/README.md's OSY sections are chosen by
-QCM_NSGA_EXP (e.g. QCM_NSGA_EXP=resk=10,snap=2,snapx=1) once
-results/nsga2_osy_variants.patch is applied to a checkout of 7785c0c (the code before the
-reserve and the snapping).
+pm, refill (the default with refill_duplicates=True), reserve (the default with
+infeasible_reserve=0.1), old (the default without the bound snapping of constrained problems:
+the default before 2026-12-15 17:30 UTC) or a mutation name. The variants of
+benchmarks/README.md's OSY sections are chosen by QCM_NSGA_EXP (e.g.
+QCM_NSGA_EXP=resk=10,snap=2,snapx=1) once results/nsga2_osy_variants.patch is applied to a
+checkout of 7785c0c (the code before the reserve and the snapping).
 """
 import json
 import sys
@@ -27,6 +27,8 @@ p = problems.SUITE[name]
 kwargs = {} if mode == "default" else {"mutation": "polynomial" if mode == "pm" else mode}
 if mode == "refill":
     kwargs = {"refill_duplicates": True}
+if mode == "reserve":
+    kwargs = {"infeasible_reserve": 0.1}
 if mode == "old":
     kwargs = {"infeasible_reserve": 0.0, "snap_extremes": False}
 with open(out, "a") as fh:

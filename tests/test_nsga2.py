@@ -776,19 +776,20 @@ def osy_run(seed, **kw):
                           constraints=OSY.constraints, **kw)
 
 
-@pytest.mark.parametrize("seed, old_min_f1", [(59, -240.58), (129, -147.98)])
-def test_default_reaches_the_end_of_the_osy_front(seed, old_min_f1, x64_off):
-    # Seed 59's front stopped at the CD/BC junction, seed 129's had nothing beyond x1 = 0
-    # (HV 0.94 and 0.54 of pymoo's mean) without the reserve and the snapping; OSY's front
-    # ends at f1 = -274 (x = (5, 1, 5, 0, 5, 0)). x64 off, as the benchmark ran (x64 changes
-    # the random stream, so other seeds fail then).
-    assert osy_run(seed).f[:, 0].min() < -270.0
+@pytest.mark.parametrize("seed, old_min_f1, reserve", [(59, -240.58, None), (129, -147.98, 0.1)])
+def test_default_reaches_the_end_of_the_osy_front(seed, old_min_f1, reserve, x64_off):
+    # Seed 59's front stopped at the CD/BC junction without the snapping (the default's), seed
+    # 129's had nothing beyond x1 = 0 without the infeasible reserve (an option) (HV 0.94 and
+    # 0.54 of pymoo's mean); OSY's front ends at f1 = -274 (x = (5, 1, 5, 0, 5, 0)). x64 off,
+    # as the benchmark ran (x64 changes the random stream, so other seeds fail then).
+    assert osy_run(seed, infeasible_reserve=reserve).f[:, 0].min() < -270.0
     old = osy_run(seed, infeasible_reserve=0.0, snap_extremes=False)
     assert old.f[:, 0].min() == pytest.approx(old_min_f1, abs=0.01)
 
 
-def test_constrained_default_resumes_bit_identically(tmp_path):
-    full = osy_run(7)
+@pytest.mark.parametrize("reserve", [None, 0.1])
+def test_constrained_default_resumes_bit_identically(tmp_path, reserve):
+    full = osy_run(7, infeasible_reserve=reserve)
     path = tmp_path / "checkpoint.npz"
 
     def save_and_stop(generation, state):
@@ -797,7 +798,7 @@ def test_constrained_default_resumes_bit_identically(tmp_path):
             return True
         return False
 
-    osy_run(7, callback=save_and_stop)
+    osy_run(7, callback=save_and_stop, infeasible_reserve=reserve)
     with np.load(path) as arrays:
         saved = nsga2.state_from_arrays(arrays)
-    assert_results_equal(full, osy_run(7, state=saved))
+    assert_results_equal(full, osy_run(7, state=saved, infeasible_reserve=reserve))

@@ -62,17 +62,20 @@ DEFAULT_MUTATION = "mixed"
 MIXED_GAUSSIAN_SHARE_BITS = 0b11
 MIXED_SPREAD = 2.0
 # Constrained problems, "mixed" only (benchmarks/README.md, "OSY: a reserved infeasible share
-# and bound snapping from the front's extremes"). Feasibility-first survival lost a region of
-# OSY's front for good in 7 of 1,000 seeds (the infeasible points near x1 = 5 of the first
-# generations all died before one became feasible), and in 58 of 1,000 the front stopped short
-# of its end, which lies on variable bounds that PM and the Gaussian approach only
-# geometrically. So a tenth of the survivors are kept for the best infeasible rows (Ray et
-# al.'s IDEA: Pareto fronts of (f, violation), then crowding), and a mutated variable of a
-# child of the first front's extremes lands on the bound it moved toward with probability 1/4
-# (two spare low bits of its mutation word). OSY, seeds 0-999: 54 -> 4 seeds below 97 % of
-# pymoo's mean. Snapping is not used without constraints: on DTLZ1 (seeds 0-199) it left 3
-# seeds on a local front (the default without it: none; the default's seeds 200-599: 3).
-MIXED_INFEASIBLE_RESERVE = 0.1
+# and bound snapping from the front's extremes"). In 58 of 1,000 OSY seeds the front stopped
+# short of its end, which lies on variable bounds that PM and the Gaussian approach only
+# geometrically: so a mutated variable of a child of the first front's extremes lands on the
+# bound it moved toward with probability 1/4 (two spare low bits of its mutation word); OSY,
+# seeds 0-999: 54 -> 11 seeds below 97 % of pymoo's mean. Snapping is not used without
+# constraints: on DTLZ1 (seeds 0-199) it left 3 seeds on a local front (the default without
+# it: none; the default's seeds 200-599: 3). In 7 of 1,000 seeds feasibility-first survival
+# lost a region for good (the infeasible points near x1 = 5 of the first generations all died
+# before one became feasible); keeping a tenth of the survivors for the best infeasible rows
+# (Ray et al.'s IDEA: `infeasible_reserve=0.1`) removes that too (with snapping 4 seeds of
+# 1,000 below 97 %), but costs every constrained front a tenth of its points and 0.05-0.6 % of
+# its hypervolume (the constrained suspension study's, against the dense grid: 1.0027 ->
+# 1.0023 over GA seeds 0-3), so it is an option, off by default.
+MIXED_INFEASIBLE_RESERVE = 0.0
 MIXED_EXTREME_SNAP_BITS = 0b11
 
 
@@ -106,8 +109,8 @@ class Options:
             eliminate_duplicates.
         infeasible_reserve: with constraints and plain survival, the fraction of the
             survivors reserved for the best infeasible rows (`_reserve_infeasible`); None:
-            MIXED_INFEASIBLE_RESERVE for "mixed", 0 for the others (so "polynomial" stays
-            pymoo's algorithm).
+            MIXED_INFEASIBLE_RESERVE (0, off) for "mixed", 0 for the others (so
+            "polynomial" stays pymoo's algorithm).
         snap_extremes: with constraints, a mutated variable of a child of an extreme of the
             first front lands on the bound it moved toward with probability 1/4
             (`_snap_extremes`); None: on for "mixed", off for the others.
@@ -352,7 +355,8 @@ def _snap_extremes(state, mate_1, mate_2, bits_mutate, crossed, polynomial, gaus
     geometrically; only the f1-extreme's own children extend it there, so without this the
     front stopped at the CD/BC junction in 58 of 1,000 seeds (snapping every mutated
     variable with probability 1/16 removed those but lost DTLZ1 seeds; from the extremes
-    only, OSY loses 4 in 1,000, benchmarks/README.md).
+    only, 11 seeds of 1,000 end below 97 % of pymoo's mean, 4 with the infeasible reserve,
+    benchmarks/README.md).
 
     Returns:
         (polynomial, gaussian), snapped.

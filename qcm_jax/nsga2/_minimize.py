@@ -290,7 +290,8 @@ def minimize(
             offspring, as pymoo does (see `Options`); None: on for "polynomial" only.
         infeasible_reserve: with constraints (and plain survival), the fraction of the
             survivors kept for the best infeasible rows, by Pareto fronts of (f, violation)
-            (see `Options`); None: 0.1 for "mixed", 0 for the others.
+            (see `Options`); None: 0 (off; 0.1 keeps OSY's first generations' infeasible
+            regions, at a tenth of a constrained front's points).
         snap_extremes: with constraints, children of the first front's extremes land on a
             bound with probability 1/4 per mutated variable (see `Options`); None: on for
             "mixed" only.
