@@ -16,9 +16,9 @@ gives only the total, so one more process (unless ``--no-stages``) runs the same
 through ``qcm_jax.cli.main``, cold (its own empty cache), with timers wrapped around the
 stages it calls: the Fig. 5 roads, the Figs. 6–7 sweep, NSGA-II (both fronts), front
 re-evaluation, the reference grid, the gradient polish, the Table 5 conditions (ours and
-the paper's), the figures and the report. A stage's time includes the compilation it triggers; its "own" time
-excludes the stages it calls (the reference grid calls "evaluate fronts", ``optimize_study``
-calls most of them), so own times add up to the total.
+the paper's), the figures and the report. A stage's time includes the compilation it
+triggers; its "own" time excludes the stages it calls (the reference grid calls "evaluate
+fronts", ``optimize_study`` calls most of them), so own times add up to the total.
 
 Usage::
 
