@@ -4,6 +4,8 @@ import contextlib
 
 import jax
 
+from _jax_compat import unregister_duration_listener
+
 _EVENT = "/jax/core/compile/backend_compile_duration"
 
 
@@ -21,4 +23,4 @@ def counting_compilations():
     try:
         yield compiles
     finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
+        unregister_duration_listener(listener)

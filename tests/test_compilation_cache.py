@@ -75,14 +75,18 @@ def test_a_warm_process_runs_kept_programs_without_tracing_them(tmp_path):
     # afresh, since an executable read back from JAX's cache serializes without its kernels
     assert _program_run(cache, tmp_path / "z.npy", QCM_JAX_PROGRAMS="off") >= 3
     assert not (cache / "programs").exists()
-    assert _program_run(cache, tmp_path / "a.npy") >= 3
+    first = _program_run(cache, tmp_path / "a.npy")
+    assert first >= 3
     kept = sorted((cache / "programs").glob("*.exe"))
     assert len(kept) >= 3
     assert _program_run(cache, tmp_path / "b.npy") == 0
     np.testing.assert_array_equal(np.load(tmp_path / "a.npy"), np.load(tmp_path / "b.npy"))
     np.testing.assert_array_equal(np.load(tmp_path / "a.npy"), np.load(tmp_path / "z.npy"))
     kept[0].write_bytes(b"not a program")
-    assert _program_run(cache, tmp_path / "c.npy") == 1
+    # that one program traced again, the others loaded (JAX 0.10 counts one trace for it;
+    # 0.7 also counts the jnp functions it calls, each a jit of its own there)
+    again = _program_run(cache, tmp_path / "c.npy")
+    assert 1 <= again < first
     np.testing.assert_array_equal(np.load(tmp_path / "a.npy"), np.load(tmp_path / "c.npy"))
 
 
@@ -108,11 +112,14 @@ def test_a_program_key_is_the_same_in_every_process_and_says_what_shapes_it():
 
 
 _OPTIMIZE_RUN = """
-import sys, logging, jax
+import sys, logging, re, jax
 traced = []
 class H(logging.Handler):
     def emit(self, rec):
-        if rec.getMessage().startswith("Finished tracing _run_chunk"):
+        # "Finished tracing _run_chunk for jit" (JAX 0.10), "... + transforming _run_chunk
+        # for pjit" (0.7)
+        if re.match(r"Finished tracing (\\+ transforming )?_run_chunk\\w* for ",
+                    rec.getMessage()):
             traced.append(1)
 jax.config.update("jax_log_compiles", True)
 logging.getLogger("jax").addHandler(H())

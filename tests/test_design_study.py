@@ -18,6 +18,7 @@ import scipy.linalg
 import scipy.optimize
 
 import qcm_jax as q
+from _jax_compat import unregister_duration_listener
 from qcm_jax import cases, cli, design, optimize as opt, study
 
 SHORT = q.Scenario(road=q.RoadSpec(length=40.0))
@@ -155,7 +156,7 @@ def test_load_cases_cost_simulations_not_compilations():
             jax.block_until_ready(jax.jit(objective)(x, data))
             counts.append(len(compiles) - before)
     finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
+        unregister_duration_listener(listener)
     assert counts[0] == counts[1] == 1  # one program for the objective, whatever the cases
 
 
@@ -183,7 +184,7 @@ def test_a_new_vehicle_or_road_compiles_no_new_objective():
     try:
         got_f, got_g = jitted(x, data)
     finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
+        unregister_duration_listener(listener)
     assert not compiles
     k_s, b_s = q.stiffness_damping(330.0, x[:, 0].astype(np.float64), x[:, 1].astype(np.float64))
     m = q.simulate(other.scenario, k_s, b_s, [0])

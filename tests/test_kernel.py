@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from _jax_compat import enable_x64
 from qcm_jax import kernel
 from qcm_jax import road as road_lib
 from qcm_jax.types import Vehicle
@@ -95,7 +96,7 @@ def test_the_derivative_at_an_undamped_tyre_includes_the_damper_term(which):
     # derivative with respect to the damper coefficient must still be that of the damped one
     # (it was 0 here, and d/dc_p of simulate 0.15 % off), checked against central differences
     # of ordinary calls on either side of 0.
-    with jax.enable_x64(True):
+    with enable_x64(True):
         pack, roads, road_of, sizes = _packed(0.0)
         direction = jnp.zeros_like(pack).at[DV_ROW].set(1.0)
 
@@ -119,7 +120,7 @@ def test_derivatives_of_a_vmapped_kernel_equal_one_derivative_per_member(which):
     # untransposable select, in this JAX before the rule put the mapped axis first and ran
     # without a lax.cond), against one jax.grad per member. (The scan kernel is
     # differentiated by the same rule.)
-    with jax.enable_x64(True):
+    with enable_x64(True):
         pack, roads, road_of, sizes = _packed(0.0, n_lanes=16)
         scales = jnp.array([0.9, 1.0, 1.15])
 

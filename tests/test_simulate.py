@@ -328,9 +328,9 @@ def test_wheel_hop_dt_check():
 
 
 def test_float64_needs_x64(monkeypatch):
-    import jax
+    from _jax_compat import enable_x64
 
-    with jax.enable_x64(False):
+    with enable_x64(False):
         with pytest.raises(ValueError, match="x64"):
             simulate(PAPER, [1000.0], [100.0], [0], dtype=np.float64)
 

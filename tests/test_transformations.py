@@ -14,6 +14,7 @@ import qcm_jax as q
 from qcm_jax.types import Vehicle
 
 from _compiles import counting_compilations
+from _jax_compat import enable_x64
 
 SC = q.Scenario(road=q.RoadSpec(length=8.0))
 K_S, B_S = q.stiffness_damping(250.0, np.array([1.2, 2.0]), np.array([0.25, 0.4]))
@@ -67,7 +68,7 @@ def _jvp_equals_grad_along(params, grad, method) -> None:
     """Forward mode (one jvp along a mixed direction) against reverse mode (grad · direction)."""
     tangent = {name: np.linspace(1.0, -2.0, np.size(v)).reshape(np.shape(v))
                for name, v in params.items()}
-    with jax.enable_x64(True):
+    with enable_x64(True):
         _, forward = jax.jit(lambda p, t: jax.jvp(lambda p: _loss_of(p, method), (p,), (t,)))(
             params, tangent)
     reverse = sum(float(np.sum(np.asarray(grad[n]) * tangent[n])) for n in params)
@@ -75,7 +76,7 @@ def _jvp_equals_grad_along(params, grad, method) -> None:
 
 
 def _grad(params, method):
-    with jax.enable_x64(True):
+    with enable_x64(True):
         return jax.jit(jax.grad(lambda p: _loss_of(p, method)))(params)
 
 

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import scipy.signal
 
+from _jax_compat import enable_x64
 from qcm_jax import weighting
 
 
@@ -55,7 +56,7 @@ def test_magnitude_matches_iso_table_3() -> None:
     # (rounding) plus 0.15 % for the standard's own arithmetic (worst seen: 1.25 Hz,
     # 0.11 %, just over the 0.10 % rounding bound of "484").
     frequency, table, half_unit = _read_table()
-    with jax.enable_x64(True):
+    with enable_x64(True):
         computed = np.asarray(weighting.wk_magnitude(jnp.asarray(frequency, jnp.float64)))
     np.testing.assert_array_less(np.abs(computed - table), half_unit + 1.5e-3 * table)
     assert np.max(np.abs(computed / table - 1.0)) < 3e-3
@@ -64,7 +65,7 @@ def test_magnitude_matches_iso_table_3() -> None:
 def test_known_values_of_the_sections() -> None:
     # Independent closed forms: |H_h| = |H_l| = 1/√2 at their corners; the upward step
     # goes from (f5/f6)² = 0.5 at DC to 1; W_k has a peak of ≈ 1.05 near 6 Hz.
-    with jax.enable_x64(True):
+    with enable_x64(True):
         response = np.asarray(weighting.wk_response(jnp.array([1e-6, 6.3, 1e6])))
     assert abs(response[0]) < 1e-10
     assert abs(abs(response[1]) - 1.054) < 1e-3
@@ -82,7 +83,7 @@ def test_known_values_of_the_sections() -> None:
 
 
 def test_state_space_matches_response_by_solve() -> None:
-    with jax.enable_x64(True):
+    with enable_x64(True):
         expected = np.asarray(weighting.wk_response(jnp.asarray(FREQUENCIES_HZ)))
     assert expected.dtype == np.complex128
     actual = _brute_force_response(FREQUENCIES_HZ)
@@ -96,7 +97,7 @@ def test_state_space_matches_scipy_freqresp() -> None:
     # rounding.
     A, B, C, D = weighting.wk_state_space()
     _, actual = scipy.signal.freqresp((A, B, C, D), w=2 * np.pi * FREQUENCIES_HZ)
-    with jax.enable_x64(True):
+    with enable_x64(True):
         expected = np.asarray(weighting.wk_response(jnp.asarray(FREQUENCIES_HZ)))
     np.testing.assert_allclose(actual, expected, rtol=1e-6, atol=0.0)
 
@@ -137,7 +138,7 @@ def test_series_is_product_of_transfer_functions() -> None:
 
 def test_float32_close_to_float64_and_finite() -> None:
     frequency = np.concatenate([[0.0], FREQUENCIES_HZ])
-    with jax.enable_x64(True):
+    with enable_x64(True):
         reference = np.asarray(weighting.wk_response(jnp.asarray(frequency, jnp.float64)))
     single = weighting.wk_response(jnp.asarray(frequency, jnp.float32))
     assert single.dtype == jnp.complex64
