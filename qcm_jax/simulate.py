@@ -475,9 +475,7 @@ def _simulate_traced(scenario, k_s, b_s, seeds, *, method, dtype, kernel, unroll
     limits.check_simulation(scenario, len(seeds), members * int(k_s.shape[0]),
                             roads_at_once=len(seeds) * _vmap_members(scenario.road),
                             method=method)
-    modes = set()
-    for leaf in jax.tree_util.tree_leaves((scenario, k_s, b_s)):
-        modes |= _tracer_kinds(leaf)
+    modes = set().union(*map(_tracer_kinds, jax.tree_util.tree_leaves((scenario, k_s, b_s))))
     if method == "time" and modes & {"LinearizeTracer", "JVPTracer"}:
         limits.check_derivative(members * len(seeds) * int(k_s.shape[0]), n_inputs(scenario),
                                 reverse="LinearizeTracer" in modes, itemsize=dtype.itemsize)
@@ -497,15 +495,18 @@ def _inner(x):
     return None
 
 
+def _chain(x):
+    """The tracers ``x`` is and wraps, outermost first (none for a concrete value)."""
+    while isinstance(x, jax.core.Tracer):
+        yield x
+        x = _inner(x)
+
+
 def _tracer_kinds(x) -> set:
     """Names of the tracer types ``x`` is and wraps, whatever their nesting (``{"BatchTracer",
     "LinearizeTracer"}`` for ``jax.vmap`` of ``jax.grad`` and for ``jax.grad`` of
     ``jax.vmap``)."""
-    kinds = set()
-    while isinstance(x, jax.core.Tracer):
-        kinds.add(type(x).__name__)
-        x = _inner(x)
-    return kinds
+    return {type(t).__name__ for t in _chain(x)}
 
 
 def _vmap_members(tree) -> int:
@@ -519,13 +520,11 @@ def _vmap_members(tree) -> int:
 
 def _members(x) -> int:
     n = 1
-    while isinstance(x, jax.core.Tracer):
-        dim = getattr(x, "batch_dim", None)
-        inner = _inner(x)
+    for t in _chain(x):
+        dim, inner = getattr(t, "batch_dim", None), _inner(t)
         if isinstance(dim, int) and inner is not None:
             n *= int(np.shape(inner)[dim])
-        n *= _members(getattr(x, "tangent", None))
-        x = inner
+        n *= _members(getattr(t, "tangent", None))
     return n
 
 

@@ -481,15 +481,22 @@ def test_same_seed_is_bit_identical_and_seeds_differ():
     assert not np.array_equal(a.state.x, c.state.x)
 
 
-def test_resume_from_npz_checkpoint_equals_uninterrupted_run(tmp_path):
-    full = nsga2.minimize(problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=5, **SMALL)
-    path = tmp_path / "checkpoint.npz"
+def _save_and_stop_at(path, stop_generation):
+    """A callback that writes the state to ``path`` (npz) at ``stop_generation`` and stops."""
 
     def save_and_stop(generation, state):
-        if generation == 12:
+        if generation == stop_generation:
             np.savez(path, **nsga2.state_to_arrays(state))
             return True
         return False
+
+    return save_and_stop
+
+
+def test_resume_from_npz_checkpoint_equals_uninterrupted_run(tmp_path):
+    full = nsga2.minimize(problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=5, **SMALL)
+    path = tmp_path / "checkpoint.npz"
+    save_and_stop = _save_and_stop_at(path, 12)
 
     first = nsga2.minimize(
         problems.zdt1, ZDT_LOWER, ZDT_UPPER, seed=5, callback=save_and_stop, **SMALL
@@ -791,14 +798,7 @@ def test_default_reaches_the_end_of_the_osy_front(seed, old_min_f1, reserve, x64
 def test_constrained_default_resumes_bit_identically(tmp_path, reserve):
     full = osy_run(7, infeasible_reserve=reserve)
     path = tmp_path / "checkpoint.npz"
-
-    def save_and_stop(generation, state):
-        if generation == 40:
-            np.savez(path, **nsga2.state_to_arrays(state))
-            return True
-        return False
-
-    osy_run(7, callback=save_and_stop, infeasible_reserve=reserve)
+    osy_run(7, callback=_save_and_stop_at(path, 40), infeasible_reserve=reserve)
     with np.load(path) as arrays:
         saved = nsga2.state_from_arrays(arrays)
     assert_results_equal(full, osy_run(7, state=saved, infeasible_reserve=reserve))

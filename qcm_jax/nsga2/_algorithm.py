@@ -27,6 +27,7 @@ from ._random import THREEFRY_UNROLLED
 from ._selection import duplicate_rows, mating_pairs, survivors, tournament_from_bits
 from ._sorting import constrained_rank, nondominated_rank
 from ._variation import (
+    _default_prob_var,
     gaussian_from_bits,
     gaussian_noise,
     one_fifth_rule,
@@ -435,9 +436,9 @@ def _breed(state, bits, noise, key_sigma, options, constrained=False):
             prob_var=options.mutation_prob, scale=scale,
         )
     if constrained and options.snaps and options.mutation == "mixed":
-        prob_var = min(0.5, 1.0 / n_var) if options.mutation_prob is None else options.mutation_prob
-        polynomial, gaussian = _snap_extremes(state, mate_1, mate_2, bits_mutate, crossed,
-                                              polynomial, gaussian, noise, prob_var)
+        polynomial, gaussian = _snap_extremes(
+            state, mate_1, mate_2, bits_mutate, crossed, polynomial, gaussian, noise,
+            _default_prob_var(n_var, options.mutation_prob))
     if options.mutation == "polynomial":
         children = polynomial
     elif options.mutation == "mixed":
